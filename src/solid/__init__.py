@@ -1,0 +1,1 @@
+"""solid package (see module docstrings)."""
