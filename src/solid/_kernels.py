@@ -1,0 +1,630 @@
+"""Numba kernels of the particle lattice (private, array-only).
+
+One scalar law (`bond_law`), one parallel loop over bonds that applies it (`bond_pass`), and one
+parallel loop over particles that gathers the bond forces through a CSR adjacency and integrates
+(`particle_pass`). `advance` runs whole steps without returning to Python.
+
+Symbols (DESIGN 1.2, 1.4), for bond b = (i, j):
+    d, n, s      length, unit normal i->j, tangent (-n_y, n_x)
+    ai, aj       lever arms d r_i/(r_i+r_j), d r_j/(r_i+r_j)
+    g            v_j - v_i - (ai w_i + aj w_j) s   (relative velocity at the contact)
+    fn, fs, m    stored elastic normal force (tension > 0), shear force, moment on i
+    out[b]       (Fx, Fy, torque on i, torque on j) of the total bond force on i
+Race-freedom and determinism: the bond loop writes only row b of its outputs; the particle loop
+writes only particle p and sums its bonds in the fixed CSR order, so results are bitwise
+independent of the thread count. Energy sums are formed per fixed-size block and added in block
+order by the caller.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit, prange
+
+BLOCK = 1024  # items per block of the parallel loops (fixed: keeps reductions deterministic)
+PARALLEL_MIN_BONDS = 8 * BLOCK  # below this the serial passes are faster (no thread wake-up)
+
+INTACT = 0
+YIELDED = 1
+SEPARATED = 2
+MODE_TENSILE = 1
+MODE_SHEAR = 2
+
+
+@njit(cache=True, inline="always")
+def bond_law(fn, fs, m, gn, gs, dw, d, dt, kn, ks, kr, f_t, coh, tan_phi, alpha, state):
+    """Rate-form elastic update and Mohr-Coulomb yield of one bond (DESIGN 1.2).
+
+    Parameters are the co-rotated stored forces ``fn, fs`` [N] and moment ``m`` [N m], the
+    relative contact velocity ``gn, gs`` [m/s], the relative spin ``dw = w_j - w_i`` [rad/s],
+    the bond length ``d`` [m], the step ``dt`` [s], the class parameters and the bond state.
+
+    Returns
+    -------
+    (fn, fs, m, state, mode, e_slip, e_break)
+        Updated stored forces, the new state, the failure mode if the bond yielded now (else
+        0), the elastic energy removed by the return to the yield surface [J] and the energy
+        released by separation [J].
+    """
+    fn = fn + kn * gn * dt
+    fs = fs + ks * gs * dt
+    m = m + d * d * kr * dw * dt
+    mode = 0
+    e_slip = 0.0
+    e_break = 0.0
+    if state == INTACT:
+        fn_eff = fn + 2.0 * alpha / d * abs(m)
+        if fn_eff > f_t:
+            state = YIELDED
+            mode = MODE_TENSILE
+        elif abs(fs) > coh - tan_phi * fn_eff:
+            state = YIELDED
+            mode = MODE_SHEAR
+    if state == YIELDED:
+        if fn >= 0.0:
+            # Tension on a yielded bond: it separates and releases its stored energy.
+            e_break = 0.5 * fn * fn / kn
+            if ks > 0.0:
+                e_break += 0.5 * fs * fs / ks
+            if kr > 0.0:
+                e_break += 0.5 * m * m / (kr * d * d)
+            return 0.0, 0.0, 0.0, SEPARATED, mode, 0.0, e_break
+        if alpha > 0.0 and kr > 0.0:
+            m_cap = -fn * d / (2.0 * alpha)
+            if abs(m) > m_cap:
+                e_slip += 0.5 * (m * m - m_cap * m_cap) / (kr * d * d)
+                m = m_cap if m > 0.0 else -m_cap
+        fn_eff = fn + 2.0 * alpha / d * abs(m)
+        fs_max = -tan_phi * fn_eff
+        if abs(fs) > fs_max and ks > 0.0:
+            e_slip += 0.5 * (fs * fs - fs_max * fs_max) / ks
+            fs = fs_max if fs > 0.0 else -fs_max
+    return fn, fs, m, state, mode, e_slip, e_break
+
+
+@njit(cache=True)
+def _bond_block(
+    blk,
+    time,
+    dt,
+    position,
+    velocity,
+    spin,
+    radius,
+    bond_i,
+    bond_j,
+    bond_class,
+    force,
+    moment,
+    state,
+    mode,
+    time_yield,
+    time_separation,
+    kn_c,
+    ks_c,
+    kr_c,
+    eta_n_c,
+    eta_s_c,
+    eta_r_c,
+    f_t_c,
+    coh_c,
+    tan_phi_c,
+    alpha_c,
+    rotation,
+    viscous,
+    out,
+    energy_blocks,
+):
+    """Bond pass over block ``blk`` (see `bond_pass`)."""
+    nb = bond_i.shape[0]
+    e_visc = 0.0
+    e_slip_sum = 0.0
+    e_break_sum = 0.0
+    for b in range(blk * BLOCK, min(nb, (blk + 1) * BLOCK)):
+        st = state[b]
+        if st == SEPARATED:
+            out[b, 0] = 0.0
+            out[b, 1] = 0.0
+            out[b, 2] = 0.0
+            out[b, 3] = 0.0
+            continue
+        i = bond_i[b]
+        j = bond_j[b]
+        dx = position[j, 0] - position[i, 0]
+        dy = position[j, 1] - position[i, 1]
+        d = np.sqrt(dx * dx + dy * dy)
+        nx = dx / d
+        ny = dy / d
+        sx = -ny
+        sy = nx
+        ai = d * radius[i] / (radius[i] + radius[j])
+        aj = d - ai
+        gx = velocity[j, 0] - velocity[i, 0]
+        gy = velocity[j, 1] - velocity[i, 1]
+        if rotation:
+            wi = spin[i]
+            wj = spin[j]
+            lever = ai * wi + aj * wj
+            gx -= lever * sx
+            gy -= lever * sy
+            dw = wj - wi
+            h = 0.25 * (wi + wj) * dt
+        else:
+            dw = 0.0
+            h = 0.5 * (gx * sx + gy * sy) * dt / d
+        gn = gx * nx + gy * ny
+        gs = gx * sx + gy * sy
+        # Co-rotate the stored force by dphi = 2 h (Cayley form: exactly norm-preserving).
+        h2 = h * h
+        inv = 1.0 / (1.0 + h2)
+        c = (1.0 - h2) * inv
+        sn = 2.0 * h * inv
+        fx = force[b, 0]
+        fy = force[b, 1]
+        rfx = c * fx - sn * fy
+        rfy = sn * fx + c * fy
+        k = bond_class[b]
+        fn, fs, m, st_new, md, e_slip, e_break = bond_law(
+            rfx * nx + rfy * ny,
+            rfx * sx + rfy * sy,
+            moment[b],
+            gn,
+            gs,
+            dw,
+            d,
+            dt,
+            kn_c[k],
+            ks_c[k],
+            kr_c[k],
+            f_t_c[k],
+            coh_c[k],
+            tan_phi_c[k],
+            alpha_c[k],
+            st,
+        )
+        e_slip_sum += e_slip
+        e_break_sum += e_break
+        if st_new != st:
+            state[b] = st_new
+            if md != 0:
+                mode[b] = md
+                time_yield[b] = time
+            if st_new == SEPARATED:
+                time_separation[b] = time
+        force[b, 0] = fn * nx + fs * sx
+        force[b, 1] = fn * ny + fs * sy
+        moment[b] = m
+        if viscous and st_new != SEPARATED:
+            fvn = eta_n_c[k] * gn
+            fvs = eta_s_c[k] * gs
+            mv = d * d * eta_r_c[k] * dw
+            e_visc += (fvn * gn + fvs * gs + mv * dw) * dt
+            fn += fvn
+            fs += fvs
+            m += mv
+        out[b, 0] = fn * nx + fs * sx
+        out[b, 1] = fn * ny + fs * sy
+        out[b, 2] = ai * fs + m
+        out[b, 3] = aj * fs - m
+    energy_blocks[blk, 0] = e_visc
+    energy_blocks[blk, 1] = e_slip_sum
+    energy_blocks[blk, 2] = e_break_sum
+
+
+@njit(cache=True, parallel=True)
+def bond_pass(
+    time,
+    dt,
+    position,
+    velocity,
+    spin,
+    radius,
+    bond_i,
+    bond_j,
+    bond_class,
+    force,
+    moment,
+    state,
+    mode,
+    time_yield,
+    time_separation,
+    kn_c,
+    ks_c,
+    kr_c,
+    eta_n_c,
+    eta_s_c,
+    eta_r_c,
+    f_t_c,
+    coh_c,
+    tan_phi_c,
+    alpha_c,
+    rotation,
+    viscous,
+    out,
+    energy_blocks,
+):
+    """Update every bond for one step and write its total force and torques to ``out``.
+
+    ``energy_blocks[k]`` receives the viscous dissipation, slip dissipation and broken-bond
+    energy [J] of block k in this step (columns 0, 1, 2). With ``rotation`` False, spins are
+    ignored and the stored force co-rotates with the bond itself (``dphi = g.s dt / d``).
+    """
+    nblocks = (bond_i.shape[0] + BLOCK - 1) // BLOCK
+    for blk in prange(nblocks):
+        _bond_block(blk, time, dt, position, velocity, spin, radius, bond_i, bond_j, bond_class, force, moment, state, mode, time_yield, time_separation, kn_c, ks_c, kr_c, eta_n_c, eta_s_c, eta_r_c, f_t_c, coh_c, tan_phi_c, alpha_c, rotation, viscous, out, energy_blocks)
+
+
+@njit(cache=True)
+def bond_pass_serial(
+    time,
+    dt,
+    position,
+    velocity,
+    spin,
+    radius,
+    bond_i,
+    bond_j,
+    bond_class,
+    force,
+    moment,
+    state,
+    mode,
+    time_yield,
+    time_separation,
+    kn_c,
+    ks_c,
+    kr_c,
+    eta_n_c,
+    eta_s_c,
+    eta_r_c,
+    f_t_c,
+    coh_c,
+    tan_phi_c,
+    alpha_c,
+    rotation,
+    viscous,
+    out,
+    energy_blocks,
+):
+    """Serial `bond_pass` (same results) for problems too small to gain from threads."""
+    for blk in range((bond_i.shape[0] + BLOCK - 1) // BLOCK):
+        _bond_block(blk, time, dt, position, velocity, spin, radius, bond_i, bond_j, bond_class, force, moment, state, mode, time_yield, time_separation, kn_c, ks_c, kr_c, eta_n_c, eta_s_c, eta_r_c, f_t_c, coh_c, tan_phi_c, alpha_c, rotation, viscous, out, energy_blocks)
+
+
+@njit(cache=True)
+def _particle_block(
+    blk,
+    dt,
+    position,
+    velocity,
+    rotation_angle,
+    spin,
+    mass,
+    inertia,
+    applied_force,
+    applied_torque,
+    constraint,
+    gravity_x,
+    gravity_y,
+    damping,
+    csr_offsets,
+    csr_entries,
+    out,
+    rotation,
+    want_kinetic,
+    energy_blocks,
+):
+    """Particle pass over block ``blk`` (see `particle_pass`)."""
+    n = position.shape[0]
+    w_ext = 0.0
+    e_damp = 0.0
+    e_kin = 0.0
+    for p in range(blk * BLOCK, min(n, (blk + 1) * BLOCK)):
+        mp = mass[p]
+        fx = 0.0
+        fy = 0.0
+        tq = 0.0
+        for k in range(csr_offsets[p], csr_offsets[p + 1]):
+            e = csr_entries[k]
+            if e >= 0:
+                fx += out[e, 0]
+                fy += out[e, 1]
+                tq += out[e, 2]
+            else:
+                b = -e - 1
+                fx -= out[b, 0]
+                fy -= out[b, 1]
+                tq += out[b, 3]
+        ext_x = applied_force[p, 0] + mp * gravity_x
+        ext_y = applied_force[p, 1] + mp * gravity_y
+        fx += ext_x
+        fy += ext_y
+        cons = constraint[p]
+        vx0 = velocity[p, 0]
+        vy0 = velocity[p, 1]
+        if cons & 1:
+            w_ext -= fx * vx0 * dt  # reaction balances the unbalanced force
+            w_ext += ext_x * vx0 * dt
+            vx1 = vx0
+        else:
+            if damping > 0.0 and vx0 != 0.0:
+                fd = -damping * abs(fx) * (1.0 if vx0 > 0.0 else -1.0)
+                fx += fd
+            vx1 = vx0 + dt * fx / mp
+            w_ext += ext_x * 0.5 * (vx0 + vx1) * dt
+            if damping > 0.0 and vx0 != 0.0:
+                e_damp -= fd * 0.5 * (vx0 + vx1) * dt
+        if cons & 2:
+            w_ext -= fy * vy0 * dt
+            w_ext += ext_y * vy0 * dt
+            vy1 = vy0
+        else:
+            if damping > 0.0 and vy0 != 0.0:
+                fd = -damping * abs(fy) * (1.0 if vy0 > 0.0 else -1.0)
+                fy += fd
+            vy1 = vy0 + dt * fy / mp
+            w_ext += ext_y * 0.5 * (vy0 + vy1) * dt
+            if damping > 0.0 and vy0 != 0.0:
+                e_damp -= fd * 0.5 * (vy0 + vy1) * dt
+        velocity[p, 0] = vx1
+        velocity[p, 1] = vy1
+        position[p, 0] += dt * vx1
+        position[p, 1] += dt * vy1
+        if want_kinetic:
+            e_kin += 0.5 * mp * (vx0 * vx1 + vy0 * vy1)
+        if rotation:
+            ext_t = applied_torque[p]
+            tq += ext_t
+            w0 = spin[p]
+            if cons & 4:
+                w_ext -= tq * w0 * dt
+                w_ext += ext_t * w0 * dt
+                w1 = w0
+            else:
+                td = 0.0
+                if damping > 0.0 and w0 != 0.0:
+                    td = -damping * abs(tq) * (1.0 if w0 > 0.0 else -1.0)
+                    tq += td
+                w1 = w0 + dt * tq / inertia[p]
+                e_damp -= td * 0.5 * (w0 + w1) * dt
+                w_ext += ext_t * 0.5 * (w0 + w1) * dt
+            spin[p] = w1
+            rotation_angle[p] += dt * w1
+            if want_kinetic:
+                e_kin += 0.5 * inertia[p] * w0 * w1
+    energy_blocks[blk, 0] = w_ext
+    energy_blocks[blk, 1] = e_damp
+    energy_blocks[blk, 2] = e_kin
+
+
+@njit(cache=True, parallel=True)
+def particle_pass(
+    dt,
+    position,
+    velocity,
+    rotation_angle,
+    spin,
+    mass,
+    inertia,
+    applied_force,
+    applied_torque,
+    constraint,
+    gravity_x,
+    gravity_y,
+    damping,
+    csr_offsets,
+    csr_entries,
+    out,
+    rotation,
+    want_kinetic,
+    energy_blocks,
+):
+    """Gather bond forces per particle and advance it by one leapfrog step.
+
+    ``v(t + dt/2) = v(t - dt/2) + dt F(t) / m`` and ``x(t + dt) = x(t) + dt v(t + dt/2)``, the
+    same for spin and rotation. ``F`` holds the bond forces, gravity ``m g``, the applied force
+    and the local non-viscous damping ``-damping |F| sign(v)`` per component. Held degrees of
+    freedom keep their velocity. ``energy_blocks[k]`` receives, for block k, the external work
+    (applied, gravity and constraint reactions), the damping dissipation, and, if
+    ``want_kinetic``, the kinetic energy ``1/2 m v(t-dt/2) . v(t+dt/2)`` at time t [J].
+    """
+    nblocks = (position.shape[0] + BLOCK - 1) // BLOCK
+    for blk in prange(nblocks):
+        _particle_block(blk, dt, position, velocity, rotation_angle, spin, mass, inertia, applied_force, applied_torque, constraint, gravity_x, gravity_y, damping, csr_offsets, csr_entries, out, rotation, want_kinetic, energy_blocks)
+
+
+@njit(cache=True)
+def particle_pass_serial(
+    dt,
+    position,
+    velocity,
+    rotation_angle,
+    spin,
+    mass,
+    inertia,
+    applied_force,
+    applied_torque,
+    constraint,
+    gravity_x,
+    gravity_y,
+    damping,
+    csr_offsets,
+    csr_entries,
+    out,
+    rotation,
+    want_kinetic,
+    energy_blocks,
+):
+    """Serial `particle_pass` (same results) for small problems."""
+    for blk in range((position.shape[0] + BLOCK - 1) // BLOCK):
+        _particle_block(blk, dt, position, velocity, rotation_angle, spin, mass, inertia, applied_force, applied_torque, constraint, gravity_x, gravity_y, damping, csr_offsets, csr_entries, out, rotation, want_kinetic, energy_blocks)
+
+
+@njit(cache=True)
+def build_csr(n_particles, bond_i, bond_j):
+    """CSR adjacency particle -> bonds: entry ``b`` where p is ``i`` of b, ``-b-1`` where ``j``.
+
+    Entries of a particle are in increasing bond order (deterministic gather).
+    """
+    nb = bond_i.shape[0]
+    counts = np.zeros(n_particles + 1, dtype=np.int64)
+    for b in range(nb):
+        counts[bond_i[b] + 1] += 1
+        counts[bond_j[b] + 1] += 1
+    offsets = np.cumsum(counts)
+    fill = offsets[:-1].copy()
+    entries = np.empty(2 * nb, dtype=np.int32)
+    for b in range(nb):
+        i = bond_i[b]
+        entries[fill[i]] = b
+        fill[i] += 1
+        j = bond_j[b]
+        entries[fill[j]] = -b - 1
+        fill[j] += 1
+    # Bonds were visited in increasing b, so each particle's entries are ordered by bond index.
+    return offsets, entries
+
+
+@njit(cache=True, parallel=True)
+def stored_energy(position, bond_i, bond_j, bond_class, force, moment, state, kn_c, ks_c, kr_c):
+    """Elastic energy stored in the non-separated bonds [J] (current lengths for ``d^2 Kr``).
+
+    Summed per fixed block and then in block order (thread-count independent).
+    """
+    nb = bond_i.shape[0]
+    nblocks = (nb + BLOCK - 1) // BLOCK
+    partial = np.zeros(nblocks)
+    for blk in prange(nblocks):
+        total = 0.0
+        for b in range(blk * BLOCK, min(nb, (blk + 1) * BLOCK)):
+            if state[b] == SEPARATED:
+                continue
+            i = bond_i[b]
+            j = bond_j[b]
+            dx = position[j, 0] - position[i, 0]
+            dy = position[j, 1] - position[i, 1]
+            d2 = dx * dx + dy * dy
+            d = np.sqrt(d2)
+            nx = dx / d
+            ny = dy / d
+            fn = force[b, 0] * nx + force[b, 1] * ny
+            fs = -force[b, 0] * ny + force[b, 1] * nx
+            k = bond_class[b]
+            total += 0.5 * fn * fn / kn_c[k]
+            if ks_c[k] > 0.0:
+                total += 0.5 * fs * fs / ks_c[k]
+            if kr_c[k] > 0.0:
+                total += 0.5 * moment[b] * moment[b] / (kr_c[k] * d2)
+        partial[blk] = total
+    total = 0.0
+    for blk in range(nblocks):
+        total += partial[blk]
+    return total
+
+
+@njit(cache=True)
+def advance(
+    n_steps,
+    time,
+    dt,
+    position,
+    velocity,
+    rotation_angle,
+    spin,
+    radius,
+    mass,
+    inertia,
+    applied_force,
+    applied_torque,
+    constraint,
+    gravity_x,
+    gravity_y,
+    damping,
+    csr_offsets,
+    csr_entries,
+    bond_i,
+    bond_j,
+    bond_class,
+    force,
+    moment,
+    state,
+    mode,
+    time_yield,
+    time_separation,
+    kn_c,
+    ks_c,
+    kr_c,
+    eta_n_c,
+    eta_s_c,
+    eta_r_c,
+    f_t_c,
+    coh_c,
+    tan_phi_c,
+    alpha_c,
+    rotation,
+    viscous,
+    track_energy,
+    out,
+    bond_energy_blocks,
+    particle_energy_blocks,
+    energy_totals,
+    parallel,
+):
+    """Run ``n_steps`` leapfrog steps from ``time`` [s]; returns the new time.
+
+    On entry ``out`` holds the bond forces at ``time`` (the model primes it with a zero-length
+    bond pass). Each step: the particle pass moves particles to ``t + dt`` with velocities at
+    ``t + dt/2``, then the bond pass forms the forces at ``t + dt`` from those velocities (the
+    rate form integrates exactly the displacement increment of the step).
+
+    ``energy_totals`` accumulates (if ``track_energy``): 0 external work, 1 damping
+    dissipation, 2 viscous dissipation, 3 slip (friction/yield) dissipation, 4 broken-bond
+    energy [J]; entries 5 and 6 receive the kinetic and stored energy at the time of the last
+    step's particle pass (``time + (n_steps - 1) dt``).
+    """
+    for step in range(n_steps):
+        last = step == n_steps - 1
+        if track_energy and last:
+            energy_totals[6] = stored_energy(
+                position, bond_i, bond_j, bond_class, force, moment, state, kn_c, ks_c, kr_c
+            )
+        want_kinetic = track_energy and last
+        t_new = time + (step + 1) * dt
+        if parallel:
+            particle_pass(
+                dt, position, velocity, rotation_angle, spin, mass, inertia, applied_force,
+                applied_torque, constraint, gravity_x, gravity_y, damping, csr_offsets,
+                csr_entries, out, rotation, want_kinetic, particle_energy_blocks,
+            )  # fmt: skip
+            bond_pass(
+                t_new, dt, position, velocity, spin, radius, bond_i, bond_j, bond_class, force,
+                moment, state, mode, time_yield, time_separation, kn_c, ks_c, kr_c, eta_n_c,
+                eta_s_c, eta_r_c, f_t_c, coh_c, tan_phi_c, alpha_c, rotation, viscous, out,
+                bond_energy_blocks,
+            )  # fmt: skip
+        else:
+            particle_pass_serial(
+                dt, position, velocity, rotation_angle, spin, mass, inertia, applied_force,
+                applied_torque, constraint, gravity_x, gravity_y, damping, csr_offsets,
+                csr_entries, out, rotation, want_kinetic, particle_energy_blocks,
+            )  # fmt: skip
+            bond_pass_serial(
+                t_new, dt, position, velocity, spin, radius, bond_i, bond_j, bond_class, force,
+                moment, state, mode, time_yield, time_separation, kn_c, ks_c, kr_c, eta_n_c,
+                eta_s_c, eta_r_c, f_t_c, coh_c, tan_phi_c, alpha_c, rotation, viscous, out,
+                bond_energy_blocks,
+            )  # fmt: skip
+        if track_energy:
+            for k in range(particle_energy_blocks.shape[0]):
+                energy_totals[0] += particle_energy_blocks[k, 0]
+                energy_totals[1] += particle_energy_blocks[k, 1]
+            for k in range(bond_energy_blocks.shape[0]):
+                energy_totals[2] += bond_energy_blocks[k, 0]
+                energy_totals[3] += bond_energy_blocks[k, 1]
+                energy_totals[4] += bond_energy_blocks[k, 2]
+            if last:
+                e_kin = 0.0
+                for k in range(particle_energy_blocks.shape[0]):
+                    e_kin += particle_energy_blocks[k, 2]
+                energy_totals[5] = e_kin
+    return time + n_steps * dt

@@ -1,0 +1,373 @@
+"""The lattice model: state, options, the stable step, stepping, energy and divergence checks."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from geometry import Packing, find_bonds, morton_order
+from solid import _kernels
+from solid.state import (
+    HOLD_ALL,
+    HOLD_ROTATION,
+    HOLD_X,
+    HOLD_Y,
+    INTACT,
+    BondClass,
+    BondClassTable,
+    Bonds,
+    Particles,
+)
+from solid.timestep import stable_time_step
+
+DEFAULT_SAFETY = 0.9  # default step = DEFAULT_SAFETY * predicted stable step
+
+
+class UnstableTimeStep(ValueError):
+    """A requested time step exceeds the predicted stable limit."""
+
+
+class SimulationDiverged(RuntimeError):
+    """The run produced non-finite or runaway values; the message names step, particle, field."""
+
+    def __init__(self, message, step=None, particle=None, quantity=None):
+        super().__init__(message)
+        self.step = step
+        self.particle = particle
+        self.quantity = quantity
+
+
+@dataclass
+class EnergyReport:
+    """Energy bookkeeping [J] at ``time`` [s].
+
+    ``balance_error = kinetic + stored + dissipated - (initial + external_work)``, where
+    dissipated = damping + viscous + slip + broken. The kinetic energy is the leapfrog one,
+    ``1/2 m v(t - dt/2) . v(t + dt/2)`` (plus rotation), which the scheme conserves exactly for
+    a linear undamped system.
+    """
+
+    time: float
+    kinetic: float
+    stored: float
+    external_work: float
+    damping: float
+    viscous: float
+    slip: float
+    broken: float
+    initial: float
+
+    @property
+    def dissipated(self) -> float:
+        """Total dissipated energy [J]."""
+        return self.damping + self.viscous + self.slip + self.broken
+
+    @property
+    def balance_error(self) -> float:
+        """Energy balance residual [J]."""
+        return (
+            self.kinetic + self.stored + self.dissipated - (self.initial + self.external_work)
+        )
+
+
+@dataclass
+class LatticeModel:
+    """A bonded particle lattice ready to step.
+
+    Parameters
+    ----------
+    particles : Particles
+    bonds : Bonds
+    classes : BondClassTable
+    rotation : bool
+        Integrate spins and rotations (off: particles translate only; costs nothing).
+    viscosity : bool
+        Apply bond viscosities (off, or all zero: costs nothing).
+    gravity : (float, float)
+        Gravitational acceleration [m/s^2].
+    local_damping : float
+        Local non-viscous damping coefficient in ``[0, 1)`` (dynamic relaxation).
+    time_step : float or None
+        Step [s]; ``None`` takes ``DEFAULT_SAFETY`` times the predicted stable step. A larger
+        step than the predicted limit is refused with `UnstableTimeStep`.
+    track_energy : bool
+        Accumulate external work and dissipation every step.
+    check_interval : int
+        Steps between checks for non-finite or runaway values (>= 1).
+    parallel : bool or None
+        Use the threaded passes; ``None`` chooses them from ``PARALLEL_MIN_BONDS`` bonds up.
+    """
+
+    particles: Particles
+    bonds: Bonds
+    classes: BondClassTable
+    rotation: bool = True
+    viscosity: bool = True
+    gravity: tuple[float, float] = (0.0, 0.0)
+    local_damping: float = 0.0
+    time_step: float | None = None
+    track_energy: bool = False
+    check_interval: int = 200
+    parallel: bool | None = None
+    time: float = 0.0
+    step_count: int = 0
+    _csr: tuple = field(default=None, repr=False)
+    _out: np.ndarray = field(default=None, repr=False)
+    _energy: np.ndarray = field(default=None, repr=False)
+    _initial_energy: float = field(default=None, repr=False)
+    _stable: float = field(default=None, repr=False)
+
+    def __post_init__(self):
+        if not 0.0 <= self.local_damping < 1.0:
+            raise ValueError(f"local_damping must be in [0, 1), got {self.local_damping!r}")
+        if int(self.check_interval) < 1:
+            raise ValueError(f"check_interval must be >= 1, got {self.check_interval!r}")
+        nb = self.bonds.n
+        if nb and (self.bonds.i.max() >= self.particles.n or self.bonds.j.max() >= self.particles.n):
+            raise ValueError("bond particle index out of range")
+        if nb and int(self.bonds.bond_class.max()) >= self.classes.n_classes:
+            raise ValueError(
+                f"bond_class {int(self.bonds.bond_class.max())} has no entry in the class table "
+                f"(n_classes = {self.classes.n_classes})"
+            )
+        self._rebuild_topology()
+        self._energy = np.zeros(7)
+        self._primed = False
+        limit = self.stable_time_step()
+        if self.time_step is None:
+            self.time_step = DEFAULT_SAFETY * limit
+        else:
+            self.set_time_step(self.time_step)
+        self._initial_energy = self._mechanical_energy_now()
+
+    # --- construction helpers -------------------------------------------------------------
+    @classmethod
+    def from_packing(
+        cls,
+        packing: Packing,
+        bond_class: BondClass | list[BondClass],
+        density: float,
+        thickness: float,
+        gap_tolerance: float = 1e-6,
+        reorder: bool = True,
+        **options,
+    ) -> LatticeModel:
+        """Bond all touching disks of a packing with one class (or class 0 of a list).
+
+        Particles are put in Morton order when ``reorder`` (keeps bonded neighbours close in
+        memory); ``model.order`` maps new to original indices.
+        """
+        order = morton_order(packing.positions) if reorder else np.arange(packing.n)
+        packing = packing.subset(order)
+        classes = bond_class if isinstance(bond_class, list | tuple) else [bond_class]
+        particles = Particles.from_packing(packing, density, thickness)
+        bonds = Bonds.from_pairs(find_bonds(packing, gap_tolerance))
+        model = cls(particles, bonds, BondClassTable.from_classes(classes), **options)
+        model.order = order
+        return model
+
+    def _rebuild_topology(self):
+        offsets, entries = _kernels.build_csr(self.particles.n, self.bonds.i, self.bonds.j)
+        self._csr = (offsets, entries)
+        self._out = np.zeros((self.bonds.n, 4))
+        nbb = max(1, -(-self.bonds.n // _kernels.BLOCK))
+        npb = max(1, -(-self.particles.n // _kernels.BLOCK))
+        self._bond_blocks = np.zeros((nbb, 3))
+        self._particle_blocks = np.zeros((npb, 3))
+        self._stable = None
+        self._primed = False
+
+    # --- time step --------------------------------------------------------------------------
+    @property
+    def viscous(self) -> bool:
+        """Whether viscous bond forces are computed."""
+        return bool(self.viscosity and self.classes.viscous)
+
+    def stable_time_step(self) -> float:
+        """Predicted stable step [s] (Gershgorin bound, DESIGN 1.4), cached per topology."""
+        if self._stable is None:
+            self._stable = stable_time_step(
+                self.particles, self.bonds, self.classes, self.rotation, self.viscous
+            )
+        return self._stable
+
+    def set_time_step(self, dt: float) -> None:
+        """Set the step [s]; refuse one above the predicted stable limit."""
+        limit = self.stable_time_step()
+        if not (np.isfinite(dt) and dt > 0):
+            raise ValueError(f"time_step must be a finite number > 0 [s], got {dt!r}")
+        if dt > limit:
+            raise UnstableTimeStep(
+                f"time_step {dt:.6g} s exceeds the predicted stable limit {limit:.6g} s "
+                f"(Gershgorin bound over translational and rotational stiffness); "
+                f"use at most {limit:.6g} s, e.g. the default {DEFAULT_SAFETY * limit:.6g} s"
+            )
+        self.time_step = float(dt)
+
+    # --- boundary conditions ------------------------------------------------------------------
+    def hold(self, index, dofs: str = "all", velocity=None, spin=None) -> None:
+        """Hold DOFs of particles ``index`` at a velocity (fixed when it is zero).
+
+        ``dofs`` is any combination of ``"x"``, ``"y"``, ``"r"`` or ``"all"``. ``velocity``
+        [m/s] (shape (2,) or (k, 2)) and ``spin`` [rad/s] set the held velocity (default 0).
+        """
+        bits = {"x": HOLD_X, "y": HOLD_Y, "r": HOLD_ROTATION}
+        if dofs == "all":
+            mask = HOLD_ALL
+        else:
+            if not dofs or any(c not in bits for c in dofs):
+                raise ValueError(f"dofs must be 'all' or letters from 'xyr', got {dofs!r}")
+            mask = np.uint8(sum(int(bits[c]) for c in set(dofs)))
+        index = np.asarray(index)
+        p = self.particles
+        p.constraint[index] |= mask
+        v = np.zeros(2) if velocity is None else np.asarray(velocity, dtype=float)
+        if mask & HOLD_X:
+            p.velocity[index, 0] = v[..., 0]
+        if mask & HOLD_Y:
+            p.velocity[index, 1] = v[..., 1]
+        if mask & HOLD_ROTATION:
+            p.spin[index] = 0.0 if spin is None else spin
+        self._stable = None
+        self.set_time_step(min(self.time_step, DEFAULT_SAFETY * self.stable_time_step()))
+
+    def release(self, index) -> None:
+        """Free all DOFs of particles ``index``."""
+        self.particles.constraint[np.asarray(index)] = 0
+        self._stable = None
+        limit = self.stable_time_step()
+        if self.time_step > limit:
+            self.time_step = DEFAULT_SAFETY * limit
+
+    # --- stepping -------------------------------------------------------------------------------
+    def step(self, n_steps: int = 1) -> None:
+        """Advance ``n_steps`` leapfrog steps, checking for divergence every ``check_interval``."""
+        if int(n_steps) != n_steps or n_steps < 0:
+            raise ValueError(f"n_steps must be an integer >= 0, got {n_steps!r}")
+        remaining = int(n_steps)
+        while remaining > 0:
+            chunk = min(remaining, int(self.check_interval))
+            self._advance(chunk)
+            remaining -= chunk
+            self.check()
+
+    def prime(self) -> None:
+        """Form the bond forces at the current time without an increment (dt = 0).
+
+        Called before the first step, and again after the state was changed from outside
+        (``invalidate()``): yields a pre-stress beyond strength at once and sets the viscous
+        forces from the current velocities.
+        """
+        p, b, c = self.particles, self.bonds, self.classes
+        _kernels.bond_pass_serial(
+            self.time, 0.0, p.position, p.velocity, p.spin, p.radius, b.i, b.j, b.bond_class,
+            b.force, b.moment, b.state, b.mode, b.time_yield, b.time_separation, c.kn, c.ks,
+            c.kr, c.eta_n, c.eta_s, c.eta_r, c.tensile_strength, c.cohesion, c.tan_phi,
+            c.alpha, self.rotation, self.viscous, self._out, self._bond_blocks,
+        )  # fmt: skip
+        if self.track_energy:
+            self._energy[4] += float(self._bond_blocks[:, 2].sum())
+        self._primed = True
+
+    def _use_parallel(self) -> bool:
+        if self.parallel is None:
+            return self.bonds.n >= _kernels.PARALLEL_MIN_BONDS
+        return bool(self.parallel)
+
+    def invalidate(self) -> None:
+        """Mark the bond forces stale after an outside change of positions or bond forces."""
+        self._primed = False
+
+    def _advance(self, n: int) -> None:
+        if not self._primed:
+            self.prime()
+        p, b, c = self.particles, self.bonds, self.classes
+        offsets, entries = self._csr
+        self.time = _kernels.advance(
+            n, self.time, self.time_step, p.position, p.velocity, p.rotation, p.spin, p.radius,
+            p.mass, p.inertia, p.applied_force, p.applied_torque, p.constraint,
+            float(self.gravity[0]), float(self.gravity[1]), float(self.local_damping),
+            offsets, entries, b.i, b.j, b.bond_class, b.force, b.moment, b.state, b.mode,
+            b.time_yield, b.time_separation, c.kn, c.ks, c.kr, c.eta_n, c.eta_s, c.eta_r,
+            c.tensile_strength, c.cohesion, c.tan_phi, c.alpha, self.rotation, self.viscous,
+            self.track_energy, self._out, self._bond_blocks, self._particle_blocks, self._energy,
+            self._use_parallel(),
+        )  # fmt: skip
+        self.step_count += n
+
+    def check(self) -> None:
+        """Raise `SimulationDiverged` on non-finite state or a particle moving > r/2 per step."""
+        p = self.particles
+        for name, arr in (("position", p.position), ("velocity", p.velocity), ("spin", p.spin)):
+            bad = ~np.isfinite(arr)
+            if bad.any():
+                idx = int(np.flatnonzero(bad.reshape(p.n, -1).any(axis=1))[0])
+                raise SimulationDiverged(
+                    f"non-finite {name} at step {self.step_count} (t = {self.time:.6g} s), "
+                    f"particle {idx}: {arr[idx]}",
+                    self.step_count, idx, name,
+                )  # fmt: skip
+        speed = np.sqrt(np.einsum("ij,ij->i", p.velocity, p.velocity))
+        ratio = speed * self.time_step / p.radius
+        idx = int(np.argmax(ratio)) if p.n else 0
+        if p.n and ratio[idx] > 0.5:
+            raise SimulationDiverged(
+                f"runaway velocity at step {self.step_count} (t = {self.time:.6g} s), particle "
+                f"{idx}: |v| = {speed[idx]:.6g} m/s moves it {ratio[idx]:.3g} radii per step "
+                f"(limit 0.5); the step or the loading is unstable",
+                self.step_count, idx, "velocity",
+            )  # fmt: skip
+
+    # --- energy -----------------------------------------------------------------------------------
+    def stored_energy(self) -> float:
+        """Elastic energy in the bonds [J]."""
+        b, c = self.bonds, self.classes
+        return float(
+            _kernels.stored_energy(
+                self.particles.position, b.i, b.j, b.bond_class, b.force, b.moment, b.state,
+                c.kn, c.ks, c.kr,
+            )  # fmt: skip
+        )
+
+    def _mechanical_energy_now(self) -> float:
+        p = self.particles
+        kin = 0.5 * float(np.sum(p.mass * np.einsum("ij,ij->i", p.velocity, p.velocity)))
+        if self.rotation:
+            kin += 0.5 * float(np.sum(p.inertia * p.spin**2))
+        return kin + self.stored_energy()
+
+    def energy(self) -> EnergyReport:
+        """Energy bookkeeping at the time of the last force evaluation (needs track_energy)."""
+        if not self.track_energy:
+            raise RuntimeError("energy() needs LatticeModel(track_energy=True)")
+        e = self._energy
+        if self.step_count == 0:
+            p = self.particles
+            kin = 0.5 * float(np.sum(p.mass * np.einsum("ij,ij->i", p.velocity, p.velocity)))
+            if self.rotation:
+                kin += 0.5 * float(np.sum(p.inertia * p.spin**2))
+            t = self.time
+        else:
+            kin = float(e[5])
+            t = self.time - self.time_step
+        stored = self.stored_energy() if self.step_count == 0 else float(e[6])
+        return EnergyReport(
+            time=t, kinetic=kin, stored=stored, external_work=float(e[0]),
+            damping=float(e[1]), viscous=float(e[2]), slip=float(e[3]), broken=float(e[4]),
+            initial=self._initial_energy,
+        )  # fmt: skip
+
+    # --- queries --------------------------------------------------------------------------------
+    def bond_normal_shear(self) -> tuple[np.ndarray, np.ndarray]:
+        """Stored elastic normal (tension > 0) and shear force of every bond [N]."""
+        p, b = self.particles, self.bonds
+        dx = p.position[b.j] - p.position[b.i]
+        n = dx / np.linalg.norm(dx, axis=1)[:, None]
+        fn = np.einsum("ij,ij->i", b.force, n)
+        fs = -b.force[:, 0] * n[:, 1] + b.force[:, 1] * n[:, 0]
+        return fn, fs
+
+    def intact_fraction(self) -> float:
+        """Fraction of bonds still intact."""
+        return float(np.mean(self.bonds.state == INTACT)) if self.bonds.n else 1.0

@@ -1,0 +1,138 @@
+"""Numba bond kernel against the numpy reference, CSR gather, and the step's basic physics."""
+
+import numba
+import numpy as np
+import pytest
+from solid_reference import reference_bond_pass
+
+import geometry
+import solid
+from solid import _kernels
+
+
+def _random_model(seed, nx=6, ny=5, rotation=True):
+    rng = np.random.default_rng(seed)
+    pk = geometry.triangular_lattice(nx, ny, 0.01)
+    pos = pk.positions + rng.normal(scale=1e-4, size=pk.positions.shape)
+    rad = pk.radii * rng.uniform(0.9, 1.1, size=pk.n)
+    pk = geometry.Packing(pos, rad)
+    classes = [
+        solid.BondClass(1e7, 4e6, 2e6, 3.0, 2.0, 1.0, tensile_strength=50.0, cohesion=80.0,
+                        friction_angle=30.0, moment_factor=0.5),
+        solid.BondClass(3e6, 3e6, 0.0, 0.0, 0.0, 0.0, tensile_strength=10.0, cohesion=5.0,
+                        friction_angle=20.0, moment_factor=0.0),
+    ]
+    model = solid.LatticeModel.from_packing(pk, classes, 2500.0, 0.01, gap_tolerance=0.2,
+                                            rotation=rotation)
+    b = model.bonds
+    b.bond_class[:] = rng.integers(0, 2, size=b.n)
+    b.force[:] = rng.normal(scale=40.0, size=(b.n, 2))
+    b.moment[:] = rng.normal(scale=0.2, size=b.n)
+    b.state[:] = rng.choice([0, 0, 0, 1, 2], size=b.n)
+    b.force[b.state == 2] = 0.0
+    b.moment[b.state == 2] = 0.0
+    model.particles.velocity[:] = rng.normal(scale=0.5, size=(pk.n, 2))
+    model.particles.spin[:] = rng.normal(scale=20.0, size=pk.n)
+    return model
+
+
+def _bond_pass(model, dt, viscous=True):
+    p, b, c = model.particles, model.bonds, model.classes
+    out = np.zeros((b.n, 4))
+    blocks = np.zeros((max(1, -(-b.n // _kernels.BLOCK)), 3))
+    _kernels.bond_pass(
+        0.5, dt, p.position, p.velocity, p.spin, p.radius, b.i, b.j, b.bond_class, b.force,
+        b.moment, b.state, b.mode, b.time_yield, b.time_separation, c.kn, c.ks, c.kr, c.eta_n,
+        c.eta_s, c.eta_r, c.tensile_strength, c.cohesion, c.tan_phi, c.alpha, model.rotation,
+        viscous, out, blocks,
+    )
+    return out, blocks
+
+
+@pytest.mark.parametrize("rotation", [True, False])
+@pytest.mark.parametrize("seed", range(4))
+def test_bond_pass_matches_reference(seed, rotation):
+    model = _random_model(seed, rotation=rotation)
+    p = model.particles
+    ref = reference_bond_pass(0.5, 1e-5, p.position, p.velocity, p.spin, p.radius,
+                              model.bonds.copy(), model.classes, rotation=rotation)
+    out, _ = _bond_pass(model, 1e-5)
+    b = model.bonds
+    np.testing.assert_array_equal(b.state, ref[3])
+    np.testing.assert_array_equal(b.mode, ref[4])
+    scale = np.abs(ref[0]).max()
+    np.testing.assert_allclose(out, ref[0], rtol=0, atol=1e-12 * scale)
+    np.testing.assert_allclose(b.force, ref[1], rtol=0, atol=1e-12 * np.abs(ref[1]).max())
+    np.testing.assert_allclose(b.moment, ref[2], rtol=0, atol=1e-12 * np.abs(ref[2]).max())
+    # the reference exercised every branch: yield, separation, intact
+    assert {0, 1, 2} <= set(np.unique(ref[3]))
+
+
+def test_state_changes_are_timed():
+    model = _random_model(7)
+    before = model.bonds.state.copy()
+    _bond_pass(model, 1e-5)
+    b = model.bonds
+    newly_yielded = (before == 0) & (b.state != 0)
+    newly_separated = (before != 2) & (b.state == 2)
+    assert newly_yielded.any() and newly_separated.any()
+    assert np.all(b.time_yield[newly_yielded] == 0.5)
+    assert np.all(b.mode[newly_yielded] > 0)
+    assert np.all(b.time_separation[newly_separated] == 0.5)
+    assert np.all(np.isnan(b.time_separation[b.state != 2]))
+
+
+def test_csr_gather_lists_every_bond_end_once():
+    model = _random_model(1)
+    offsets, entries = model._csr
+    b = model.bonds
+    assert offsets[-1] == 2 * b.n
+    for p in range(model.particles.n):
+        e = entries[offsets[p]:offsets[p + 1]]
+        own = np.where(e >= 0, e, -e - 1)
+        assert np.all(np.diff(own) > 0)  # increasing bond order: deterministic sums
+        assert np.all(np.where(e >= 0, b.i[own], b.j[own]) == p)
+
+
+def test_two_disks_spring_period():
+    """Two bonded disks oscillate at omega = sqrt(2 Kn / m) (normal mode), energy conserved."""
+    r, rho, t, kn = 0.01, 2500.0, 0.01, 1e6
+    pk = geometry.Packing(np.array([[0.0, 0.0], [2 * r, 0.0]]), np.full(2, r))
+    model = solid.LatticeModel.from_packing(pk, solid.BondClass(kn, 0.0), rho, t,
+                                            reorder=False, track_energy=True)
+    m = model.particles.mass[0]
+    omega = np.sqrt(2 * kn / m)
+    dt = 0.01 / omega
+    model.set_time_step(dt)
+    amp = 1e-6
+    model.particles.velocity[:, 0] = [-amp * omega / 2, amp * omega / 2]
+    model._initial_energy = model._mechanical_energy_now()
+    n_period = int(round(2 * np.pi / omega / dt))
+    xs = []
+    for _ in range(n_period):
+        model.step(1)
+        xs.append(model.particles.position[1, 0] - model.particles.position[0, 0] - 2 * r)
+    xs = np.array(xs)
+    # exact discrete solution of leapfrog: x_k = A sin(omega_h k dt),
+    # sin(omega_h dt / 2) = omega dt / 2, with x_1 = dt v_rel(1/2)
+    omega_h = 2 * np.arcsin(omega * dt / 2) / dt
+    k = np.arange(1, n_period + 1)
+    expect = amp * omega * dt / np.sin(omega_h * dt) * np.sin(omega_h * dt * k)
+    assert np.max(np.abs(xs - expect)) < 1e-9 * amp
+    e = model.energy()
+    assert abs(e.balance_error) < 1e-10 * e.initial
+
+
+def test_thread_count_gives_bitwise_identical_results():
+    results = []
+    for threads in (1, 2):
+        numba.set_num_threads(min(threads, numba.config.NUMBA_NUM_THREADS))
+        model = _random_model(3, nx=40, ny=30)
+        model.parallel = True
+        model.bonds.state[:] = 0
+        model.set_time_step(0.5 * model.stable_time_step())
+        model.step(20)
+        results.append((model.particles.position.copy(), model.bonds.force.copy()))
+    numba.set_num_threads(numba.config.NUMBA_NUM_THREADS)
+    np.testing.assert_array_equal(results[0][0], results[1][0])
+    np.testing.assert_array_equal(results[0][1], results[1][1])
