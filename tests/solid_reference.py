@@ -5,8 +5,9 @@ import numpy as np
 INTACT, YIELDED, SEPARATED = 0, 1, 2
 
 
-def reference_bond_pass(time, dt, position, velocity, spin, radius, bonds, table, rotation=True,
-                        viscous=True):
+def reference_bond_pass(
+    time, dt, position, velocity, spin, radius, bonds, table, rotation=True, viscous=True
+):
     """Return (out, force, moment, state, mode) after one bond update, plain numpy per bond."""
     nb = bonds.n
     out = np.zeros((nb, 4))

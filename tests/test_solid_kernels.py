@@ -17,13 +17,34 @@ def _random_model(seed, nx=6, ny=5, rotation=True):
     rad = pk.radii * rng.uniform(0.9, 1.1, size=pk.n)
     pk = geometry.Packing(pos, rad)
     classes = [
-        solid.BondClass(1e7, 4e6, 2e6, 3.0, 2.0, 1.0, tensile_strength=50.0, cohesion=80.0,
-                        friction_angle=30.0, moment_factor=0.5),
-        solid.BondClass(3e6, 3e6, 0.0, 0.0, 0.0, 0.0, tensile_strength=10.0, cohesion=5.0,
-                        friction_angle=20.0, moment_factor=0.0),
+        solid.BondClass(
+            1e7,
+            4e6,
+            2e6,
+            3.0,
+            2.0,
+            1.0,
+            tensile_strength=50.0,
+            cohesion=80.0,
+            friction_angle=30.0,
+            moment_factor=0.5,
+        ),
+        solid.BondClass(
+            3e6,
+            3e6,
+            0.0,
+            0.0,
+            0.0,
+            0.0,
+            tensile_strength=10.0,
+            cohesion=5.0,
+            friction_angle=20.0,
+            moment_factor=0.0,
+        ),
     ]
-    model = solid.LatticeModel.from_packing(pk, classes, 2500.0, 0.01, gap_tolerance=0.2,
-                                            rotation=rotation)
+    model = solid.LatticeModel.from_packing(
+        pk, classes, 2500.0, 0.01, gap_tolerance=0.2, rotation=rotation
+    )
     b = model.bonds
     b.bond_class[:] = rng.integers(0, 2, size=b.n)
     b.force[:] = rng.normal(scale=40.0, size=(b.n, 2))
@@ -41,10 +62,35 @@ def _bond_pass(model, dt, viscous=True):
     out = np.zeros((b.n, 4))
     blocks = np.zeros((max(1, -(-b.n // _kernels.BLOCK)), 3))
     _kernels.bond_pass(
-        0.5, dt, p.position, p.velocity, p.spin, p.radius, b.i, b.j, b.bond_class, b.force,
-        b.moment, b.state, b.mode, b.time_yield, b.time_separation, c.kn, c.ks, c.kr, c.eta_n,
-        c.eta_s, c.eta_r, c.tensile_strength, c.cohesion, c.tan_phi, c.alpha, model.rotation,
-        viscous, out, blocks,
+        0.5,
+        dt,
+        p.position,
+        p.velocity,
+        p.spin,
+        p.radius,
+        b.i,
+        b.j,
+        b.bond_class,
+        b.force,
+        b.moment,
+        b.state,
+        b.mode,
+        b.time_yield,
+        b.time_separation,
+        c.kn,
+        c.ks,
+        c.kr,
+        c.eta_n,
+        c.eta_s,
+        c.eta_r,
+        c.tensile_strength,
+        c.cohesion,
+        c.tan_phi,
+        c.alpha,
+        model.rotation,
+        viscous,
+        out,
+        blocks,
     )
     return out, blocks
 
@@ -54,8 +100,17 @@ def _bond_pass(model, dt, viscous=True):
 def test_bond_pass_matches_reference(seed, rotation):
     model = _random_model(seed, rotation=rotation)
     p = model.particles
-    ref = reference_bond_pass(0.5, 1e-5, p.position, p.velocity, p.spin, p.radius,
-                              model.bonds.copy(), model.classes, rotation=rotation)
+    ref = reference_bond_pass(
+        0.5,
+        1e-5,
+        p.position,
+        p.velocity,
+        p.spin,
+        p.radius,
+        model.bonds.copy(),
+        model.classes,
+        rotation=rotation,
+    )
     out, _ = _bond_pass(model, 1e-5)
     b = model.bonds
     np.testing.assert_array_equal(b.state, ref[3])
@@ -75,7 +130,8 @@ def test_state_changes_are_timed():
     b = model.bonds
     newly_yielded = (before == 0) & (b.state != 0)
     newly_separated = (before != 2) & (b.state == 2)
-    assert newly_yielded.any() and newly_separated.any()
+    assert newly_yielded.any()
+    assert newly_separated.any()
     assert np.all(b.time_yield[newly_yielded] == 0.5)
     assert np.all(b.mode[newly_yielded] > 0)
     assert np.all(b.time_separation[newly_separated] == 0.5)
@@ -88,7 +144,7 @@ def test_csr_gather_lists_every_bond_end_once():
     b = model.bonds
     assert offsets[-1] == 2 * b.n
     for p in range(model.particles.n):
-        e = entries[offsets[p]:offsets[p + 1]]
+        e = entries[offsets[p] : offsets[p + 1]]
         own = np.where(e >= 0, e, -e - 1)
         assert np.all(np.diff(own) > 0)  # increasing bond order: deterministic sums
         assert np.all(np.where(e >= 0, b.i[own], b.j[own]) == p)
@@ -98,8 +154,9 @@ def test_two_disks_spring_period():
     """Two bonded disks oscillate at omega = sqrt(2 Kn / m) (normal mode), energy conserved."""
     r, rho, t, kn = 0.01, 2500.0, 0.01, 1e6
     pk = geometry.Packing(np.array([[0.0, 0.0], [2 * r, 0.0]]), np.full(2, r))
-    model = solid.LatticeModel.from_packing(pk, solid.BondClass(kn, 0.0), rho, t,
-                                            reorder=False, track_energy=True)
+    model = solid.LatticeModel.from_packing(
+        pk, solid.BondClass(kn, 0.0), rho, t, reorder=False, track_energy=True
+    )
     m = model.particles.mass[0]
     omega = np.sqrt(2 * kn / m)
     dt = 0.01 / omega

@@ -13,7 +13,9 @@ def test_case_small(name):
     records = module.run(size="small")
     assert records, f"{name} produced no records"
     failed = [r for r in records if r.passed is False]
-    assert not failed, "\n".join(f"{r.case}: {r.metric} = {r.error:.3e} > {r.tolerance}" for r in failed)
+    assert not failed, "\n".join(
+        f"{r.case}: {r.metric} = {r.error:.3e} > {r.tolerance}" for r in failed
+    )
 
 
 @pytest.mark.full

@@ -55,24 +55,26 @@ def select_annulus(positions: np.ndarray, centre, r_inner: float, r_outer: float
     return np.flatnonzero((d2 >= r_inner * r_inner) & (d2 <= r_outer * r_outer))
 
 
-def boundary_strip(packing: Packing, side: str, width: float) -> np.ndarray:
+def boundary_strip(points, side: str, width: float) -> np.ndarray:
     """Indices of the disks within ``width`` [m] of one side of the bounding box of centres.
 
     Parameters
     ----------
+    points : Packing or ndarray (n, 2)
+        A packing, or disk centres (e.g. ``model.particles.position``) [m].
     side : {"left", "right", "bottom", "top"}
     width : float
         Strip width measured from the extreme centre [m] (>= 0).
     """
     if width < 0:
         raise ValueError(f"width must be >= 0, got {width!r}")
-    xmin, xmax, ymin, ymax = packing.bounds()
-    x, y = packing.positions[:, 0], packing.positions[:, 1]
+    p = points.positions if isinstance(points, Packing) else np.asarray(points, dtype=float)
+    x, y = p[:, 0], p[:, 1]
     tests = {
-        "left": x <= xmin + width,
-        "right": x >= xmax - width,
-        "bottom": y <= ymin + width,
-        "top": y >= ymax - width,
+        "left": x <= x.min() + width,
+        "right": x >= x.max() - width,
+        "bottom": y <= y.min() + width,
+        "top": y >= y.max() - width,
     }
     if side not in tests:
         raise ValueError(f"side must be one of {sorted(tests)}, got {side!r}")

@@ -15,6 +15,15 @@ if "NUMBA_THREADING_LAYER" not in os.environ:
     # tbb adds 17-127 us per parallel loop on these machines; omp about 2 us (DESIGN 2).
     numba.config.THREADING_LAYER = "omp"
 
+from solid.continuum import (  # noqa: E402
+    LatticeModuli,
+    MicroParameters,
+    square_lattice_moduli,
+    square_micro_parameters,
+    triangular_dispersion,
+    triangular_lattice_moduli,
+    triangular_micro_parameters,
+)
 from solid.linear import assemble_damping, assemble_stiffness, mass_vector  # noqa: E402
 from solid.model import (  # noqa: E402
     DEFAULT_SAFETY,
@@ -58,6 +67,8 @@ __all__ = [
     "Bonds",
     "EnergyReport",
     "LatticeModel",
+    "LatticeModuli",
+    "MicroParameters",
     "Particles",
     "SimulationDiverged",
     "UnstableTimeStep",
@@ -65,5 +76,10 @@ __all__ = [
     "assemble_stiffness",
     "critical_time_step",
     "mass_vector",
+    "square_lattice_moduli",
+    "square_micro_parameters",
     "stable_time_step",
+    "triangular_dispersion",
+    "triangular_lattice_moduli",
+    "triangular_micro_parameters",
 ]

@@ -251,7 +251,38 @@ def bond_pass(
     """
     nblocks = (bond_i.shape[0] + BLOCK - 1) // BLOCK
     for blk in prange(nblocks):
-        _bond_block(blk, time, dt, position, velocity, spin, radius, bond_i, bond_j, bond_class, force, moment, state, mode, time_yield, time_separation, kn_c, ks_c, kr_c, eta_n_c, eta_s_c, eta_r_c, f_t_c, coh_c, tan_phi_c, alpha_c, rotation, viscous, out, energy_blocks)
+        _bond_block(
+            blk,
+            time,
+            dt,
+            position,
+            velocity,
+            spin,
+            radius,
+            bond_i,
+            bond_j,
+            bond_class,
+            force,
+            moment,
+            state,
+            mode,
+            time_yield,
+            time_separation,
+            kn_c,
+            ks_c,
+            kr_c,
+            eta_n_c,
+            eta_s_c,
+            eta_r_c,
+            f_t_c,
+            coh_c,
+            tan_phi_c,
+            alpha_c,
+            rotation,
+            viscous,
+            out,
+            energy_blocks,
+        )
 
 
 @njit(cache=True)
@@ -288,7 +319,38 @@ def bond_pass_serial(
 ):
     """Serial `bond_pass` (same results) for problems too small to gain from threads."""
     for blk in range((bond_i.shape[0] + BLOCK - 1) // BLOCK):
-        _bond_block(blk, time, dt, position, velocity, spin, radius, bond_i, bond_j, bond_class, force, moment, state, mode, time_yield, time_separation, kn_c, ks_c, kr_c, eta_n_c, eta_s_c, eta_r_c, f_t_c, coh_c, tan_phi_c, alpha_c, rotation, viscous, out, energy_blocks)
+        _bond_block(
+            blk,
+            time,
+            dt,
+            position,
+            velocity,
+            spin,
+            radius,
+            bond_i,
+            bond_j,
+            bond_class,
+            force,
+            moment,
+            state,
+            mode,
+            time_yield,
+            time_separation,
+            kn_c,
+            ks_c,
+            kr_c,
+            eta_n_c,
+            eta_s_c,
+            eta_r_c,
+            f_t_c,
+            coh_c,
+            tan_phi_c,
+            alpha_c,
+            rotation,
+            viscous,
+            out,
+            energy_blocks,
+        )
 
 
 @njit(cache=True)
@@ -430,7 +492,28 @@ def particle_pass(
     """
     nblocks = (position.shape[0] + BLOCK - 1) // BLOCK
     for blk in prange(nblocks):
-        _particle_block(blk, dt, position, velocity, rotation_angle, spin, mass, inertia, applied_force, applied_torque, constraint, gravity_x, gravity_y, damping, csr_offsets, csr_entries, out, rotation, want_kinetic, energy_blocks)
+        _particle_block(
+            blk,
+            dt,
+            position,
+            velocity,
+            rotation_angle,
+            spin,
+            mass,
+            inertia,
+            applied_force,
+            applied_torque,
+            constraint,
+            gravity_x,
+            gravity_y,
+            damping,
+            csr_offsets,
+            csr_entries,
+            out,
+            rotation,
+            want_kinetic,
+            energy_blocks,
+        )
 
 
 @njit(cache=True)
@@ -457,7 +540,28 @@ def particle_pass_serial(
 ):
     """Serial `particle_pass` (same results) for small problems."""
     for blk in range((position.shape[0] + BLOCK - 1) // BLOCK):
-        _particle_block(blk, dt, position, velocity, rotation_angle, spin, mass, inertia, applied_force, applied_torque, constraint, gravity_x, gravity_y, damping, csr_offsets, csr_entries, out, rotation, want_kinetic, energy_blocks)
+        _particle_block(
+            blk,
+            dt,
+            position,
+            velocity,
+            rotation_angle,
+            spin,
+            mass,
+            inertia,
+            applied_force,
+            applied_torque,
+            constraint,
+            gravity_x,
+            gravity_y,
+            damping,
+            csr_offsets,
+            csr_entries,
+            out,
+            rotation,
+            want_kinetic,
+            energy_blocks,
+        )
 
 
 @njit(cache=True)

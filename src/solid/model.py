@@ -66,9 +66,7 @@ class EnergyReport:
     @property
     def balance_error(self) -> float:
         """Energy balance residual [J]."""
-        return (
-            self.kinetic + self.stored + self.dissipated - (self.initial + self.external_work)
-        )
+        return self.kinetic + self.stored + self.dissipated - (self.initial + self.external_work)
 
 
 @dataclass
@@ -124,7 +122,9 @@ class LatticeModel:
         if int(self.check_interval) < 1:
             raise ValueError(f"check_interval must be >= 1, got {self.check_interval!r}")
         nb = self.bonds.n
-        if nb and (self.bonds.i.max() >= self.particles.n or self.bonds.j.max() >= self.particles.n):
+        if nb and (
+            self.bonds.i.max() >= self.particles.n or self.bonds.j.max() >= self.particles.n
+        ):
             raise ValueError("bond particle index out of range")
         if nb and int(self.bonds.bond_class.max()) >= self.classes.n_classes:
             raise ValueError(
@@ -325,8 +325,16 @@ class LatticeModel:
         b, c = self.bonds, self.classes
         return float(
             _kernels.stored_energy(
-                self.particles.position, b.i, b.j, b.bond_class, b.force, b.moment, b.state,
-                c.kn, c.ks, c.kr,
+                self.particles.position,
+                b.i,
+                b.j,
+                b.bond_class,
+                b.force,
+                b.moment,
+                b.state,
+                c.kn,
+                c.ks,
+                c.kr,
             )  # fmt: skip
         )
 

@@ -183,6 +183,24 @@ class BondClass:
         _check_range("moment_factor", self.moment_factor, 0.0, 1.0)
 
     @classmethod
+    def from_micro_parameters(cls, micro, moment_factor: float = 0.0, **viscosities) -> BondClass:
+        """Bond class from `solid.continuum.MicroParameters` (stiffnesses and strengths).
+
+        ``viscosities`` may give ``normal_viscosity``, ``shear_viscosity`` and
+        ``rotational_viscosity`` [N s/m].
+        """
+        return cls(
+            normal_stiffness=micro.kn,
+            shear_stiffness=micro.ks,
+            rotational_stiffness=micro.kr,
+            tensile_strength=micro.tensile_force,
+            cohesion=micro.cohesion_force,
+            friction_angle=float(np.degrees(np.arctan(micro.tan_friction))),
+            moment_factor=moment_factor,
+            **viscosities,
+        )
+
+    @classmethod
     def with_damping_ratio(
         cls,
         normal_stiffness: float,
@@ -389,7 +407,11 @@ def _check_positive(name, v):
 
 
 def _check_range(name, v, lo, hi, low_open=False, high_open=False):
-    ok = bool(np.isfinite(v)) and (v > lo if low_open else v >= lo) and (v < hi if high_open else v <= hi)
+    ok = (
+        bool(np.isfinite(v))
+        and (v > lo if low_open else v >= lo)
+        and (v < hi if high_open else v <= hi)
+    )
     if not ok:
         lb = "(" if low_open else "["
         rb = ")" if high_open else "]"
