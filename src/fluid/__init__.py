@@ -1,1 +1,42 @@
-"""fluid package (see module docstrings)."""
+"""Compressible Darcy flow by vertex-centred finite differences on Delaunay triangles.
+
+``fluid`` owns the pore-fluid physics of DESIGN 1.6 on a `geometry.TriangleMesh` of particle
+centres: the nodal flow operator (per-triangle Gauss gradient, side conductances from a
+permeability per side; equal to the P1 finite-element stiffness for permeability constant per
+triangle), the storage law of a compressible liquid or an ideal gas in mass form, the
+explicit, diagonal and implicit theta schemes with the Gershgorin stable step and
+sub-cycling, prescribed-pressure, no-flow and inflow boundary conditions, and the mass
+bookkeeping; ``fluid.reference`` holds the scikit-fem P1 reference. It imports ``geometry`` at
+most, never ``solid`` or ``coupling``, and returns numpy arrays and frozen dataclasses. Signs:
+``Q`` is the net OUTflow of a node (``Q = +K p``), Darcy ``v = -K grad p``, ``dV > 0`` in
+extension. Units SI: pressure [Pa], permeability [m^2], mobility ``k / mu`` [m^2/(Pa s)],
+conductance [m^3/(Pa s)], volume [m^3], mass [kg], time [s].
+"""
+
+from fluid.boundary import BoreholePressure, InflowBC, PressureBC
+from fluid.flow import DarcyFlow, MassBalance, StepReport, steady_pressure
+from fluid.operator import FlowOperator, flow_operator, stiffness_weights, triangle_gradients
+from fluid.schemes import BACKWARD_EULER, CRANK_NICOLSON, Diagonal, Explicit, Theta
+from fluid.storage import IdealGas, Liquid, pore_volume
+
+__all__ = [
+    "BACKWARD_EULER",
+    "CRANK_NICOLSON",
+    "BoreholePressure",
+    "DarcyFlow",
+    "Diagonal",
+    "Explicit",
+    "FlowOperator",
+    "IdealGas",
+    "InflowBC",
+    "Liquid",
+    "MassBalance",
+    "PressureBC",
+    "StepReport",
+    "Theta",
+    "flow_operator",
+    "pore_volume",
+    "steady_pressure",
+    "stiffness_weights",
+    "triangle_gradients",
+]

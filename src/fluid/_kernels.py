@@ -1,0 +1,332 @@
+"""Numba kernels of the vertex-centred Darcy scheme (private; plain arrays in and out).
+
+Notation shared by all kernels (DESIGN 1.6, docs/fluid.md):
+
+- ``indptr, nbr, cond``: node-to-neighbour CSR of the flow operator. For node ``a`` the entries
+  ``e in indptr[a]:indptr[a + 1]`` name a neighbour ``b = nbr[e]`` and the side conductance
+  ``C_ab = cond[e]`` [m^3/(Pa s)] (thickness included). Both directions of a side hold the same
+  float, so a flow leaving ``a`` arrives at ``b`` exactly.
+- ``p``: nodal pressure [Pa]; ``vol``: nodal pore volume ``V`` [m^3].
+- ``state``: per node 0 = inactive (in no triangle), 1 = free, 2 = pressure prescribed.
+- Fluid content is counted as *reference volume* ``V r(p)`` [m^3], with ``r = rho / rho_ref``
+  the relative density; mass = ``rho_ref`` times it. Liquid (``kind`` 0, linearised):
+  ``r = 1 + (p - p_ref) / B``, side density ``r_ab = 1`` (a linear operator). Ideal gas
+  (``kind`` 1): ``r = (p / p_ref)**(1 / gamma)``, ``r_ab = (r_a + r_b) / 2``.
+- Net mass OUTflow of node ``a`` (reference volume per second):
+  ``F_a = sum_b r_ab C_ab (p_a - p_b)``; for the liquid ``F = K p`` with ``K`` the P1 stiffness.
+- ``inflow``: prescribed inflow per node [m^3/s at reference density].
+
+Every kernel loops over nodes and gathers through the CSR, writing only its own node's
+entries: results do not depend on the number of threads.
+"""
+
+from __future__ import annotations
+
+import os
+
+import numba
+import numpy as np
+from numba import njit, prange
+
+if "NUMBA_THREADING_LAYER" not in os.environ:
+    numba.config.THREADING_LAYER = "omp"
+
+LIQUID = 0
+GAS = 1
+
+
+@njit(cache=True)
+def rel_density(p, kind, bulk, pref, gamma):
+    """Relative density ``rho / rho_ref`` of the fluid at pressure ``p`` [Pa]."""
+    if kind == LIQUID:
+        return 1.0 + (p - pref) / bulk
+    return (p / pref) ** (1.0 / gamma)
+
+
+@njit(cache=True)
+def rel_density_slope(p, kind, bulk, pref, gamma):
+    """``d r / d p`` [1/Pa]: ``1 / B`` (liquid), ``r / (gamma p)`` (gas)."""
+    if kind == LIQUID:
+        return 1.0 / bulk
+    return (p / pref) ** (1.0 / gamma) / (gamma * p)
+
+
+@njit(cache=True)
+def pressure_of(r, kind, bulk, pref, gamma):
+    """Pressure [Pa] of relative density ``r`` (inverse of `rel_density`)."""
+    if kind == LIQUID:
+        return pref + bulk * (r - 1.0)
+    return pref * r**gamma
+
+
+@njit(cache=True, parallel=True)
+def outflow_linear(indptr, nbr, cond, p, out):
+    """Net volumetric outflow ``out[a] = sum_b C_ab (p_a - p_b)`` [m^3/s] (``= K p``)."""
+    n = indptr.shape[0] - 1
+    for a in prange(n):
+        pa = p[a]
+        s = 0.0
+        for e in range(indptr[a], indptr[a + 1]):
+            s += cond[e] * (pa - p[nbr[e]])
+        out[a] = s
+
+
+@njit(cache=True, parallel=True)
+def side_flows(sides, side_cond, p, out):
+    """Flow from ``sides[s, 0]`` to ``sides[s, 1]``: ``C_s (p_i - p_j)`` [m^3/s]."""
+    for s in prange(sides.shape[0]):
+        out[s] = side_cond[s] * (p[sides[s, 0]] - p[sides[s, 1]])
+
+
+@njit(cache=True, parallel=True)
+def fill_rel_density(p, kind, bulk, pref, gamma, out):
+    """``out[a] = r(p[a])`` for every node."""
+    for a in prange(p.shape[0]):
+        out[a] = rel_density(p[a], kind, bulk, pref, gamma)
+
+
+@njit(cache=True, parallel=True)
+def mass_outflow(indptr, nbr, cond, p, r, kind, state, out, dirichlet_in):
+    """Net mass outflow ``F_a`` [m^3/s at reference density] and inflow from prescribed nodes.
+
+    ``out[a] = sum_b r_ab C_ab (p_a - p_b)`` for every node; ``dirichlet_in[a]`` is the part
+    ``sum_{b prescribed} r_ab C_ab (p_b - p_a)`` that a free node ``a`` receives from
+    pressure-prescribed neighbours (zero for other nodes).
+    """
+    n = indptr.shape[0] - 1
+    for a in prange(n):
+        pa = p[a]
+        ra = r[a]
+        s = 0.0
+        d = 0.0
+        for e in range(indptr[a], indptr[a + 1]):
+            b = nbr[e]
+            rab = 1.0 if kind == LIQUID else 0.5 * (ra + r[b])
+            f = rab * cond[e] * (pa - p[b])
+            s += f
+            if state[b] == 2:
+                d -= f
+        out[a] = s
+        dirichlet_in[a] = d if state[a] == 1 else 0.0
+
+
+@njit(cache=True, parallel=True)
+def explicit_liquid(indptr, nbr, cond, p, storage, inflow, state, dt, p_out, dirichlet_in):
+    """One explicit (forward Euler) step of the liquid, fused operator and update.
+
+    ``p_out[a] = p[a] + dt (q_a - F_a) / S_a`` for free nodes, with the storage coefficient
+    ``S_a = V_a / B`` [m^3/Pa]; other nodes copy ``p``. ``dirichlet_in`` as in `mass_outflow`.
+    """
+    n = indptr.shape[0] - 1
+    for a in prange(n):
+        if state[a] != 1:
+            p_out[a] = p[a]
+            dirichlet_in[a] = 0.0
+            continue
+        pa = p[a]
+        s = 0.0
+        d = 0.0
+        for e in range(indptr[a], indptr[a + 1]):
+            b = nbr[e]
+            f = cond[e] * (pa - p[b])
+            s += f
+            if state[b] == 2:
+                d -= f
+        p_out[a] = pa + dt * (inflow[a] - s) / storage[a]
+        dirichlet_in[a] = d
+
+
+@njit(cache=True, parallel=True)
+def explicit_gas(
+    indptr, nbr, cond, p, r, vol, inflow, state, bulk, pref, gamma, dt, p_out, dirichlet_in
+):
+    """One explicit step of the ideal gas in mass form.
+
+    ``m_a' = V_a r_a - dt F_a + dt q_a``, ``p_a' = p(m_a' / V_a)`` for free nodes (exact mass
+    balance); ``r`` holds ``r(p)``. A non-positive ``m_a'`` yields ``p_a' = nan`` (the caller
+    refuses the step).
+    """
+    n = indptr.shape[0] - 1
+    for a in prange(n):
+        if state[a] != 1:
+            p_out[a] = p[a]
+            dirichlet_in[a] = 0.0
+            continue
+        pa = p[a]
+        ra = r[a]
+        s = 0.0
+        d = 0.0
+        for e in range(indptr[a], indptr[a + 1]):
+            b = nbr[e]
+            f = 0.5 * (ra + r[b]) * cond[e] * (pa - p[b])
+            s += f
+            if state[b] == 2:
+                d -= f
+        m = vol[a] * ra + dt * (inflow[a] - s)
+        p_out[a] = pressure_of(m / vol[a], GAS, bulk, pref, gamma) if m > 0.0 else np.nan
+        dirichlet_in[a] = d
+
+
+@njit(cache=True, parallel=True)
+def diagonal_liquid(indptr, nbr, cond, p, storage, inflow, state, dt, p_out, dirichlet_in):
+    """The seed's diagonal scheme for the liquid: own node implicit, neighbours frozen.
+
+    ``S_a (p_a' - p_a) = dt [q_a - sum_b C_ab (p_a' - p_b)]``, solved for ``p_a'`` node by node.
+    ``dirichlet_in[a]`` is the inflow from prescribed neighbours as node ``a`` sees it,
+    ``sum_{b prescribed} C_ab (p_b - p_a')``. The scheme is not conservative: the flow ``a``
+    sends to ``b`` uses ``p_a'`` and ``p_b``, the one ``b`` receives uses ``p_b'`` and ``p_a``.
+    """
+    n = indptr.shape[0] - 1
+    for a in prange(n):
+        if state[a] != 1:
+            p_out[a] = p[a]
+            dirichlet_in[a] = 0.0
+            continue
+        csum = 0.0
+        cp = 0.0
+        for e in range(indptr[a], indptr[a + 1]):
+            csum += cond[e]
+            cp += cond[e] * p[nbr[e]]
+        pa = (storage[a] * p[a] + dt * (cp + inflow[a])) / (storage[a] + dt * csum)
+        p_out[a] = pa
+        d = 0.0
+        for e in range(indptr[a], indptr[a + 1]):
+            b = nbr[e]
+            if state[b] == 2:
+                d += cond[e] * (p[b] - pa)
+        dirichlet_in[a] = d
+
+
+@njit(cache=True, parallel=True)
+def diagonal_gas(
+    indptr, nbr, cond, p, r, vol, inflow, state, bulk, pref, gamma, dt, tol, p_out, dirichlet_in
+):
+    """The diagonal scheme for the ideal gas: a scalar Newton solve per node.
+
+    Solves ``V_a (r(p_a') - r_a) + dt [sum_b r_ab C_ab (p_a' - p_b) - q_a] = 0`` with
+    ``r_ab = (r(p_a') + r_b) / 2`` and the neighbours frozen, to relative tolerance ``tol``;
+    the iterate is kept positive. ``nan`` marks a node whose Newton iteration failed.
+    """
+    n = indptr.shape[0] - 1
+    for a in prange(n):
+        if state[a] != 1:
+            p_out[a] = p[a]
+            dirichlet_in[a] = 0.0
+            continue
+        x = p[a]
+        ok = False
+        for _ in range(60):
+            rx = rel_density(x, GAS, bulk, pref, gamma)
+            drx = rel_density_slope(x, GAS, bulk, pref, gamma)
+            res = vol[a] * (rx - r[a]) - dt * inflow[a]
+            jac = vol[a] * drx
+            for e in range(indptr[a], indptr[a + 1]):
+                b = nbr[e]
+                c = cond[e]
+                rab = 0.5 * (rx + r[b])
+                res += dt * rab * c * (x - p[b])
+                jac += dt * c * (rab + 0.5 * drx * (x - p[b]))
+            step = -res / jac
+            xn = x + step
+            if xn <= 0.1 * x:
+                xn = 0.1 * x
+            converged = abs(xn - x) <= tol * abs(x)
+            x = xn
+            if converged:
+                ok = True
+                break
+        p_out[a] = x if ok else np.nan
+        rx = rel_density(x, GAS, bulk, pref, gamma)
+        d = 0.0
+        for e in range(indptr[a], indptr[a + 1]):
+            b = nbr[e]
+            if state[b] == 2:
+                d += 0.5 * (rx + r[b]) * cond[e] * (p[b] - x)
+        dirichlet_in[a] = d
+
+
+@njit(cache=True, parallel=True)
+def gershgorin_steps(indptr, nbr, cond, p, vol, state, kind, bulk, pref, gamma, out):
+    """Per-node explicit stable step [s] from Gershgorin's theorem on the linearised update.
+
+    The forward-Euler update of node ``a`` is ``dp_a = -dt J_a. dp / S_a`` with the storage
+    coefficient ``S_a = V_a dr/dp`` and ``J`` the Jacobian of the mass outflow. Every
+    eigenvalue of ``S^-1 J`` lies in a Gershgorin disc, so ``dt <= 2 S_a / R_a`` with the
+    absolute row sum ``R_a = sum_b |dF_a/dp_a| + |dF_a/dp_b|``, bounded here by
+    ``sum_b |C_ab| (2 r_ab + (r'_a + r'_b) |p_a - p_b| / 2)``; for the liquid this is
+    ``S_a / sum_b |C_ab|``. ``inf`` for nodes that are not free or have no flow.
+    """
+    n = indptr.shape[0] - 1
+    for a in prange(n):
+        if state[a] != 1:
+            out[a] = np.inf
+            continue
+        pa = p[a]
+        ra = rel_density(pa, kind, bulk, pref, gamma)
+        da = rel_density_slope(pa, kind, bulk, pref, gamma)
+        row = 0.0
+        for e in range(indptr[a], indptr[a + 1]):
+            b = nbr[e]
+            c = abs(cond[e])
+            if kind == LIQUID:
+                row += 2.0 * c
+            else:
+                pb = p[b]
+                rb = rel_density(pb, kind, bulk, pref, gamma)
+                db = rel_density_slope(pb, kind, bulk, pref, gamma)
+                row += c * ((ra + rb) + 0.5 * (da + db) * abs(pa - pb))
+        out[a] = 2.0 * vol[a] * da / row if row > 0.0 else np.inf
+
+
+@njit(cache=True, parallel=True)
+def gas_jacobian(indptr, nbr, cond, diag_pos, p, r, dr, out):
+    """Jacobian of the gas mass outflow ``F`` into CSR data ``out`` (pattern = operator + diagonal).
+
+    ``diag_pos[a]`` is the position of ``(a, a)`` in the matrix's CSR data, whose off-diagonal
+    entries of row ``a`` follow the operator CSR order with the diagonal inserted in sorted
+    position. ``dF_a/dp_a = sum_b C (r_ab + r'_a (p_a - p_b) / 2)``,
+    ``dF_a/dp_b = C (-r_ab + r'_b (p_a - p_b) / 2)``.
+    """
+    n = indptr.shape[0] - 1
+    for a in prange(n):
+        row0 = indptr[a] + a  # matrix row start: a diagonals precede in earlier rows
+        dsum = 0.0
+        pa = p[a]
+        for e in range(indptr[a], indptr[a + 1]):
+            b = nbr[e]
+            c = cond[e]
+            rab = 0.5 * (r[a] + r[b])
+            dp = pa - p[b]
+            dsum += c * (rab + 0.5 * dr[a] * dp)
+            k = e - indptr[a]
+            pos = row0 + k if row0 + k < diag_pos[a] else row0 + k + 1
+            out[pos] = c * (-rab + 0.5 * dr[b] * dp)
+        out[diag_pos[a]] = dsum
+
+
+@njit(cache=True, parallel=True)
+def triangle_gradients(points, triangles, p, out):
+    """Pressure gradient per triangle by Gauss' theorem with side-midpoint values [Pa/m].
+
+    ``grad p = (1/A) sum_sides p_mid N_side``, ``N_side`` the outward normal times the side
+    length and ``p_mid`` the mean of the side's two nodal values (seed eqs. 14-19); exact for
+    a linear field, and equal to the P1 gradient.
+    """
+    for t in prange(triangles.shape[0]):
+        gx = 0.0
+        gy = 0.0
+        t0, t1, t2 = triangles[t, 0], triangles[t, 1], triangles[t, 2]
+        area2 = (points[t1, 0] - points[t0, 0]) * (points[t2, 1] - points[t0, 1]) - (
+            points[t1, 1] - points[t0, 1]
+        ) * (points[t2, 0] - points[t0, 0])
+        for k in range(3):
+            i = triangles[t, (k + 1) % 3]
+            j = triangles[t, (k + 2) % 3]
+            dx = points[j, 0] - points[i, 0]
+            dy = points[j, 1] - points[i, 1]
+            pm = 0.5 * (p[i] + p[j]) - p[t0]  # the sum of N vanishes: subtract for accuracy
+            # outward normal of a counter-clockwise side i -> j, times its length: (dy, -dx)
+            gx += pm * dy
+            gy -= pm * dx
+        out[t, 0] = 2.0 * gx / area2
+        out[t, 1] = 2.0 * gy / area2
