@@ -9,7 +9,6 @@ strips), and Delaunay/dual-cell geometry of particle centres. It imports none of
 from geometry.bonding import find_bonds, morton_order
 from geometry.mesh import TriangleMesh, delaunay_mesh
 from geometry.packing import Packing, square_lattice, triangular_lattice
-from geometry.random_packing import RECOMMENDED_BOND_GAP, random_packing
 from geometry.regions import (
     boundary_strip,
     remove_in_circles,
@@ -19,14 +18,12 @@ from geometry.regions import (
 )
 
 __all__ = [
-    "RECOMMENDED_BOND_GAP",
     "Packing",
     "TriangleMesh",
     "boundary_strip",
     "delaunay_mesh",
     "find_bonds",
     "morton_order",
-    "random_packing",
     "remove_in_circles",
     "select_annulus",
     "select_box",
