@@ -15,6 +15,7 @@ if "NUMBA_THREADING_LAYER" not in os.environ:
     # tbb adds 17-127 us per parallel loop on these machines; omp about 2 us (DESIGN 2).
     numba.config.THREADING_LAYER = "omp"
 
+from solid.contacts import ContactLaw, ContactState, Wall  # noqa: E402
 from solid.continuum import (  # noqa: E402
     LatticeModuli,
     MicroParameters,
@@ -65,6 +66,8 @@ __all__ = [
     "BondClass",
     "BondClassTable",
     "Bonds",
+    "ContactLaw",
+    "ContactState",
     "EnergyReport",
     "LatticeModel",
     "LatticeModuli",
@@ -72,6 +75,7 @@ __all__ = [
     "Particles",
     "SimulationDiverged",
     "UnstableTimeStep",
+    "Wall",
     "assemble_damping",
     "assemble_stiffness",
     "critical_time_step",

@@ -21,6 +21,14 @@ from __future__ import annotations
 import numpy as np
 from numba import njit, prange
 
+from solid._contact_kernels import (
+    contact_pass,
+    contact_pass_serial,
+    contact_stored_energy,
+    wall_pass,
+    wall_stored_energy,
+)
+
 BLOCK = 1024  # items per block of the parallel loops (fixed: keeps reductions deterministic)
 PARALLEL_MIN_BONDS = 8 * BLOCK  # below this the serial passes are faster (no thread wake-up)
 
@@ -372,6 +380,13 @@ def _particle_block(
     csr_offsets,
     csr_entries,
     out,
+    c_offsets,
+    c_entries,
+    c_out,
+    wall_out,
+    has_walls,
+    x_ref,
+    track_disp,
     rotation,
     want_kinetic,
     energy_blocks,
@@ -381,6 +396,7 @@ def _particle_block(
     w_ext = 0.0
     e_damp = 0.0
     e_kin = 0.0
+    disp2 = 0.0
     for p in range(blk * BLOCK, min(n, (blk + 1) * BLOCK)):
         mp = mass[p]
         fx = 0.0
@@ -397,6 +413,21 @@ def _particle_block(
                 fx -= out[b, 0]
                 fy -= out[b, 1]
                 tq += out[b, 3]
+        for k in range(c_offsets[p], c_offsets[p + 1]):
+            e = c_entries[k]
+            if e >= 0:
+                fx += c_out[e, 0]
+                fy += c_out[e, 1]
+                tq += c_out[e, 2]
+            else:
+                b = -e - 1
+                fx -= c_out[b, 0]
+                fy -= c_out[b, 1]
+                tq += c_out[b, 3]
+        if has_walls:
+            fx += wall_out[p, 0]
+            fy += wall_out[p, 1]
+            tq += wall_out[p, 2]
         ext_x = applied_force[p, 0] + mp * gravity_x
         ext_y = applied_force[p, 1] + mp * gravity_y
         fx += ext_x
@@ -432,6 +463,10 @@ def _particle_block(
         velocity[p, 1] = vy1
         position[p, 0] += dt * vx1
         position[p, 1] += dt * vy1
+        if track_disp:
+            ux = position[p, 0] - x_ref[p, 0]
+            uy = position[p, 1] - x_ref[p, 1]
+            disp2 = max(disp2, ux * ux + uy * uy)
         if want_kinetic:
             e_kin += 0.5 * mp * (vx0 * vx1 + vy0 * vy1)
         if rotation:
@@ -457,6 +492,7 @@ def _particle_block(
     energy_blocks[blk, 0] = w_ext
     energy_blocks[blk, 1] = e_damp
     energy_blocks[blk, 2] = e_kin
+    energy_blocks[blk, 3] = disp2
 
 
 @njit(cache=True, parallel=True)
@@ -477,6 +513,13 @@ def particle_pass(
     csr_offsets,
     csr_entries,
     out,
+    c_offsets,
+    c_entries,
+    c_out,
+    wall_out,
+    has_walls,
+    x_ref,
+    track_disp,
     rotation,
     want_kinetic,
     energy_blocks,
@@ -510,6 +553,13 @@ def particle_pass(
             csr_offsets,
             csr_entries,
             out,
+            c_offsets,
+            c_entries,
+            c_out,
+            wall_out,
+            has_walls,
+            x_ref,
+            track_disp,
             rotation,
             want_kinetic,
             energy_blocks,
@@ -534,6 +584,13 @@ def particle_pass_serial(
     csr_offsets,
     csr_entries,
     out,
+    c_offsets,
+    c_entries,
+    c_out,
+    wall_out,
+    has_walls,
+    x_ref,
+    track_disp,
     rotation,
     want_kinetic,
     energy_blocks,
@@ -558,6 +615,13 @@ def particle_pass_serial(
             csr_offsets,
             csr_entries,
             out,
+            c_offsets,
+            c_entries,
+            c_out,
+            wall_out,
+            has_walls,
+            x_ref,
+            track_disp,
             rotation,
             want_kinetic,
             energy_blocks,
@@ -673,32 +737,68 @@ def advance(
     particle_energy_blocks,
     energy_totals,
     parallel,
+    has_contacts,
+    c_i,
+    c_j,
+    c_bond,
+    c_fs,
+    c_mr,
+    c_params,
+    c_out,
+    c_offsets,
+    c_entries,
+    contact_energy_blocks,
+    x_ref,
+    rebuild_disp2,
+    has_walls,
+    wall_p0,
+    wall_p1,
+    wall_velocity,
+    wall_active,
+    wall_fs,
+    w_params,
+    wall_out,
+    wall_energy,
 ):
-    """Run ``n_steps`` leapfrog steps from ``time`` [s]; returns the new time.
+    """Run up to ``n_steps`` leapfrog steps from ``time`` [s]; return (new time, steps done).
 
-    On entry ``out`` holds the bond forces at ``time`` (the model primes it with a zero-length
-    bond pass). Each step: the particle pass moves particles to ``t + dt`` with velocities at
-    ``t + dt/2``, then the bond pass forms the forces at ``t + dt`` from those velocities (the
-    rate form integrates exactly the displacement increment of the step).
+    On entry ``out`` (bonds), ``c_out`` (contacts) and ``wall_out`` (walls) hold the forces at
+    ``time`` (the model primes them with a zero-length pass). Each step: the particle pass moves
+    particles to ``t + dt`` with velocities at ``t + dt/2``; then the bond, contact and wall
+    passes form the forces at ``t + dt`` from those velocities (the rate form integrates exactly
+    the displacement increment of the step). With contacts, the run stops early after a step
+    in which a particle has moved more than ``sqrt(rebuild_disp2)`` from ``x_ref`` (the Verlet
+    list must be rebuilt).
 
     ``energy_totals`` accumulates (if ``track_energy``): 0 external work, 1 damping
     dissipation, 2 viscous dissipation, 3 slip (friction/yield) dissipation, 4 broken-bond
-    energy [J]; entries 5 and 6 receive the kinetic and stored energy at the time of the last
-    step's particle pass (``time + (n_steps - 1) dt``).
+    energy, 7 contact dissipation, 8 wall work, 9 wall dissipation [J]; entries 5, 6, 10, 11
+    receive the kinetic, bond, contact and wall stored energy at the time of the last step's
+    particle pass (a run that stops early for a rebuild leaves them for the next call).
     """
+    done = 0
     for step in range(n_steps):
         last = step == n_steps - 1
         if track_energy and last:
             energy_totals[6] = stored_energy(
                 position, bond_i, bond_j, bond_class, force, moment, state, kn_c, ks_c, kr_c
             )
-        want_kinetic = track_energy and last
+            if has_contacts:
+                energy_totals[10] = contact_stored_energy(
+                    position, radius, c_i, c_j, c_bond, state, c_fs, c_mr, c_params
+                )
+            if has_walls:
+                energy_totals[11] = wall_stored_energy(
+                    position, radius, wall_p0, wall_p1, wall_active, wall_fs, w_params
+                )
+        want_kinetic = track_energy
         t_new = time + (step + 1) * dt
         if parallel:
             particle_pass(
                 dt, position, velocity, rotation_angle, spin, mass, inertia, applied_force,
                 applied_torque, constraint, gravity_x, gravity_y, damping, csr_offsets,
-                csr_entries, out, rotation, want_kinetic, particle_energy_blocks,
+                csr_entries, out, c_offsets, c_entries, c_out, wall_out, has_walls, x_ref,
+                has_contacts, rotation, want_kinetic, particle_energy_blocks,
             )  # fmt: skip
             bond_pass(
                 t_new, dt, position, velocity, spin, radius, bond_i, bond_j, bond_class, force,
@@ -706,11 +806,17 @@ def advance(
                 eta_s_c, eta_r_c, f_t_c, coh_c, tan_phi_c, alpha_c, rotation, viscous, out,
                 bond_energy_blocks,
             )  # fmt: skip
+            if has_contacts:
+                contact_pass(
+                    dt, position, velocity, spin, radius, c_i, c_j, c_bond, state, c_fs, c_mr,
+                    c_params, rotation, c_out, contact_energy_blocks,
+                )  # fmt: skip
         else:
             particle_pass_serial(
                 dt, position, velocity, rotation_angle, spin, mass, inertia, applied_force,
                 applied_torque, constraint, gravity_x, gravity_y, damping, csr_offsets,
-                csr_entries, out, rotation, want_kinetic, particle_energy_blocks,
+                csr_entries, out, c_offsets, c_entries, c_out, wall_out, has_walls, x_ref,
+                has_contacts, rotation, want_kinetic, particle_energy_blocks,
             )  # fmt: skip
             bond_pass_serial(
                 t_new, dt, position, velocity, spin, radius, bond_i, bond_j, bond_class, force,
@@ -718,17 +824,40 @@ def advance(
                 eta_s_c, eta_r_c, f_t_c, coh_c, tan_phi_c, alpha_c, rotation, viscous, out,
                 bond_energy_blocks,
             )  # fmt: skip
+            if has_contacts:
+                contact_pass_serial(
+                    dt, position, velocity, spin, radius, c_i, c_j, c_bond, state, c_fs, c_mr,
+                    c_params, rotation, c_out, contact_energy_blocks,
+                )  # fmt: skip
+        if has_walls:
+            wall_pass(
+                dt, position, velocity, spin, radius, wall_p0, wall_p1, wall_velocity,
+                wall_active, wall_fs, w_params, rotation, wall_out, wall_energy,
+            )  # fmt: skip
+        done += 1
         if track_energy:
+            e_kin = 0.0
             for k in range(particle_energy_blocks.shape[0]):
                 energy_totals[0] += particle_energy_blocks[k, 0]
                 energy_totals[1] += particle_energy_blocks[k, 1]
+                e_kin += particle_energy_blocks[k, 2]
             for k in range(bond_energy_blocks.shape[0]):
                 energy_totals[2] += bond_energy_blocks[k, 0]
                 energy_totals[3] += bond_energy_blocks[k, 1]
                 energy_totals[4] += bond_energy_blocks[k, 2]
-            if last:
-                e_kin = 0.0
-                for k in range(particle_energy_blocks.shape[0]):
-                    e_kin += particle_energy_blocks[k, 2]
-                energy_totals[5] = e_kin
-    return time + n_steps * dt
+            if has_contacts:
+                for k in range(contact_energy_blocks.shape[0]):
+                    energy_totals[7] += contact_energy_blocks[k, 0]
+            energy_totals[5] = e_kin
+        if has_walls:
+            energy_totals[8] += wall_energy[0]
+            energy_totals[9] += wall_energy[1]
+            wall_energy[0] = 0.0
+            wall_energy[1] = 0.0
+        if has_contacts:
+            disp2 = 0.0
+            for k in range(particle_energy_blocks.shape[0]):
+                disp2 = max(disp2, particle_energy_blocks[k, 3])
+            if disp2 > rebuild_disp2:
+                break
+    return time + done * dt, done

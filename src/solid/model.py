@@ -7,7 +7,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from geometry import Packing, find_bonds, morton_order
-from solid import _kernels
+from solid import _contact_kernels, _kernels
+from solid.contacts import ContactLaw, ContactState, Wall, contact_omega2_bound
 from solid.state import (
     HOLD_ALL,
     HOLD_ROTATION,
@@ -43,9 +44,10 @@ class EnergyReport:
     """Energy bookkeeping [J] at ``time`` [s].
 
     ``balance_error = kinetic + stored + dissipated - (initial + external_work)``, where
-    dissipated = damping + viscous + slip + broken. The kinetic energy is the leapfrog one,
-    ``1/2 m v(t - dt/2) . v(t + dt/2)`` (plus rotation), which the scheme conserves exactly for
-    a linear undamped system.
+    dissipated = damping + viscous + slip + broken + contact, ``stored`` holds bonds, contacts
+    and walls, and ``external_work`` includes the work of moving walls. The kinetic energy is
+    the leapfrog one, ``1/2 m v(t - dt/2) . v(t + dt/2)`` (plus rotation), which the scheme
+    conserves exactly for a linear undamped system.
     """
 
     time: float
@@ -57,11 +59,12 @@ class EnergyReport:
     slip: float
     broken: float
     initial: float
+    contact: float = 0.0
 
     @property
     def dissipated(self) -> float:
         """Total dissipated energy [J]."""
-        return self.damping + self.viscous + self.slip + self.broken
+        return self.damping + self.viscous + self.slip + self.broken + self.contact
 
     @property
     def balance_error(self) -> float:
@@ -95,6 +98,16 @@ class LatticeModel:
         Steps between checks for non-finite or runaway values (>= 1).
     parallel : bool or None
         Use the threaded passes; ``None`` chooses them from ``PARALLEL_MIN_BONDS`` bonds up.
+    contact_law : ContactLaw or None
+        Law of non-bonded contacts (separated bonds, fragments, loose grains); ``None``: no
+        contact detection at all.
+    walls : list of Wall
+        Rigid segments (need a ``wall_law`` or a ``contact_law``).
+    wall_law : ContactLaw or None
+        Law of disk-wall contacts (default: ``contact_law``).
+    skin : float or None
+        Verlet skin [m] (default 0.3 of the smallest radius); the list is rebuilt when a particle
+        has moved 0.4 skin since the last build.
     """
 
     particles: Particles
@@ -108,6 +121,10 @@ class LatticeModel:
     track_energy: bool = False
     check_interval: int = 200
     parallel: bool | None = None
+    contact_law: ContactLaw | None = None
+    walls: list = field(default_factory=list)
+    wall_law: ContactLaw | None = None
+    skin: float | None = None
     time: float = 0.0
     step_count: int = 0
     _csr: tuple = field(default=None, repr=False)
@@ -131,14 +148,40 @@ class LatticeModel:
                 f"bond_class {int(self.bonds.bond_class.max())} has no entry in the class table "
                 f"(n_classes = {self.classes.n_classes})"
             )
+        self.walls = list(self.walls)
+        for w in self.walls:
+            if not isinstance(w, Wall):
+                raise TypeError(f"walls must be solid.Wall objects, got {type(w).__name__}")
+        if self.walls and self.wall_law is None:
+            if self.contact_law is None:
+                raise ValueError("walls need a wall_law or a contact_law")
+            self.wall_law = self.contact_law
+        if self.skin is None:
+            self.skin = 0.3 * float(self.particles.radius.min()) if self.particles.n else 0.0
+        if not (np.isfinite(self.skin) and self.skin > 0):
+            raise ValueError(f"skin must be a finite number > 0 [m], got {self.skin!r}")
+        n = self.particles.n
+        nw = len(self.walls)
+        self._wall_p0 = np.array([w.start for w in self.walls], dtype=float).reshape(nw, 2)
+        self._wall_p1 = np.array([w.end for w in self.walls], dtype=float).reshape(nw, 2)
+        self._wall_v = np.array([w.velocity for w in self.walls], dtype=float).reshape(nw, 2)
+        self._wall_active = np.array([w.remove_at > self.time for w in self.walls], dtype=bool)
+        self._wall_fs = np.zeros((n if nw else 0, nw))
+        self._wall_out = np.zeros((n if nw else 1, 3))
+        self._wall_energy = np.zeros(2)
+        self._w_params = (self.wall_law or self.contact_law or ContactLaw(1.0, 0.0)).params()
+        self._c_params = (self.contact_law or ContactLaw(1.0, 0.0)).params()
+        self.contacts = ContactState.empty(n)
         self._rebuild_topology()
-        self._energy = np.zeros(7)
+        self._energy = np.zeros(12)
         self._primed = False
         limit = self.stable_time_step()
         if self.time_step is None:
             self.time_step = DEFAULT_SAFETY * limit
         else:
             self.set_time_step(self.time_step)
+        if self.contact_law is not None:
+            self._rebuild_contacts()
         self._initial_energy = self._mechanical_energy_now()
 
     # --- construction helpers -------------------------------------------------------------
@@ -174,7 +217,7 @@ class LatticeModel:
         nbb = max(1, -(-self.bonds.n // _kernels.BLOCK))
         npb = max(1, -(-self.particles.n // _kernels.BLOCK))
         self._bond_blocks = np.zeros((nbb, 3))
-        self._particle_blocks = np.zeros((npb, 3))
+        self._particle_blocks = np.zeros((npb, 4))
         self._stable = None
         self._primed = False
 
@@ -187,8 +230,12 @@ class LatticeModel:
     def stable_time_step(self) -> float:
         """Predicted stable step [s] (Gershgorin bound, DESIGN 1.4), cached per topology."""
         if self._stable is None:
+            extra = 0.0
+            law = self.contact_law or self.wall_law
+            if law is not None:
+                extra = contact_omega2_bound(self.particles, law, self.rotation, bool(self.walls))
             self._stable = stable_time_step(
-                self.particles, self.bonds, self.classes, self.rotation, self.viscous
+                self.particles, self.bonds, self.classes, self.rotation, self.viscous, extra
             )
         return self._stable
 
@@ -248,9 +295,24 @@ class LatticeModel:
         remaining = int(n_steps)
         while remaining > 0:
             chunk = min(remaining, int(self.check_interval))
-            self._advance(chunk)
-            remaining -= chunk
+            chunk = min(chunk, self._steps_to_next_wall_event())
+            done = self._advance(chunk) if chunk > 0 else 0
+            remaining -= done
+            self._apply_wall_events()
             self.check()
+
+    def _steps_to_next_wall_event(self) -> int:
+        times = [w.remove_at for w, a in zip(self.walls, self._wall_active, strict=True) if a]
+        if not times or not np.isfinite(min(times)):
+            return 1 << 62
+        return max(0, int(np.ceil((min(times) - self.time) / self.time_step - 1e-9)))
+
+    def _apply_wall_events(self) -> None:
+        for k, w in enumerate(self.walls):
+            if self._wall_active[k] and self.time >= w.remove_at - 1e-12 * self.time_step:
+                self._wall_active[k] = False
+                self._wall_fs[:, k] = 0.0
+                self._primed = False  # wall forces at this time must drop out
 
     def prime(self) -> None:
         """Form the bond forces at the current time without an increment (dt = 0).
@@ -268,7 +330,28 @@ class LatticeModel:
         )  # fmt: skip
         if self.track_energy:
             self._energy[4] += float(self._bond_blocks[:, 2].sum())
+        if self.contact_law is not None:
+            self._rebuild_contacts()
+        if self.walls:
+            _contact_kernels.wall_pass(
+                0.0, p.position, p.velocity, p.spin, p.radius, self._wall_p0, self._wall_p1,
+                self._wall_v, self._wall_active, self._wall_fs, self._w_params, self.rotation,
+                self._wall_out, self._wall_energy,
+            )  # fmt: skip
+            self._wall_energy[:] = 0.0
         self._primed = True
+
+    def _rebuild_contacts(self) -> None:
+        """Rebuild the Verlet list (history kept) and form its forces at the current time."""
+        p = self.particles
+        c = ContactState.build(p.position, p.radius, self.skin, self.bonds, self.contacts)
+        _contact_kernels.contact_pass_serial(
+            0.0, p.position, p.velocity, p.spin, p.radius, c.i, c.j, c.bond, self.bonds.state,
+            c.shear_force, c.rolling_moment, self._c_params, self.rotation, c.out,
+            c.energy_blocks,
+        )  # fmt: skip
+        self.contacts = c
+        self.contact_rebuilds = getattr(self, "contact_rebuilds", 0) + 1
 
     def _use_parallel(self) -> bool:
         if self.parallel is None:
@@ -284,7 +367,9 @@ class LatticeModel:
             self.prime()
         p, b, c = self.particles, self.bonds, self.classes
         offsets, entries = self._csr
-        self.time = _kernels.advance(
+        k = self.contacts
+        has_contacts = self.contact_law is not None
+        self.time, done = _kernels.advance(
             n, self.time, self.time_step, p.position, p.velocity, p.rotation, p.spin, p.radius,
             p.mass, p.inertia, p.applied_force, p.applied_torque, p.constraint,
             float(self.gravity[0]), float(self.gravity[1]), float(self.local_damping),
@@ -292,9 +377,16 @@ class LatticeModel:
             b.time_yield, b.time_separation, c.kn, c.ks, c.kr, c.eta_n, c.eta_s, c.eta_r,
             c.tensile_strength, c.cohesion, c.tan_phi, c.alpha, self.rotation, self.viscous,
             self.track_energy, self._out, self._bond_blocks, self._particle_blocks, self._energy,
-            self._use_parallel(),
+            self._use_parallel(), has_contacts, k.i, k.j, k.bond, k.shear_force,
+            k.rolling_moment, self._c_params, k.out, k.offsets, k.entries, k.energy_blocks,
+            k.reference_position if has_contacts else p.position, (0.4 * self.skin) ** 2,
+            bool(self.walls), self._wall_p0, self._wall_p1, self._wall_v, self._wall_active,
+            self._wall_fs, self._w_params, self._wall_out, self._wall_energy,
         )  # fmt: skip
-        self.step_count += n
+        self.step_count += done
+        if has_contacts and done < n:
+            self._rebuild_contacts()
+        return done
 
     def check(self) -> None:
         """Raise `SimulationDiverged` on non-finite state or a particle moving > r/2 per step."""
@@ -338,12 +430,28 @@ class LatticeModel:
             )  # fmt: skip
         )
 
+    def contact_stored_energy(self) -> float:
+        """Elastic energy in the contacts and wall contacts [J]."""
+        p, k = self.particles, self.contacts
+        total = 0.0
+        if self.contact_law is not None and k.n:
+            total += _contact_kernels.contact_stored_energy(
+                p.position, p.radius, k.i, k.j, k.bond, self.bonds.state, k.shear_force,
+                k.rolling_moment, self._c_params,
+            )  # fmt: skip
+        if self.walls:
+            total += _contact_kernels.wall_stored_energy(
+                p.position, p.radius, self._wall_p0, self._wall_p1, self._wall_active,
+                self._wall_fs, self._w_params,
+            )  # fmt: skip
+        return float(total)
+
     def _mechanical_energy_now(self) -> float:
         p = self.particles
         kin = 0.5 * float(np.sum(p.mass * np.einsum("ij,ij->i", p.velocity, p.velocity)))
         if self.rotation:
             kin += 0.5 * float(np.sum(p.inertia * p.spin**2))
-        return kin + self.stored_energy()
+        return kin + self.stored_energy() + self.contact_stored_energy()
 
     def energy(self) -> EnergyReport:
         """Energy bookkeeping at the time of the last force evaluation (needs track_energy)."""
@@ -359,9 +467,13 @@ class LatticeModel:
         else:
             kin = float(e[5])
             t = self.time - self.time_step
-        stored = self.stored_energy() if self.step_count == 0 else float(e[6])
+        if self.step_count == 0:
+            stored = self.stored_energy() + self.contact_stored_energy()
+        else:
+            stored = float(e[6] + e[10] + e[11])
         return EnergyReport(
-            time=t, kinetic=kin, stored=stored, external_work=float(e[0]),
+            time=t, kinetic=kin, stored=stored, external_work=float(e[0] + e[8]),
+            contact=float(e[7] + e[9]),
             damping=float(e[1]), viscous=float(e[2]), slip=float(e[3]), broken=float(e[4]),
             initial=self._initial_energy,
         )  # fmt: skip

@@ -1,0 +1,256 @@
+"""Non-bonded contacts and walls (DESIGN 1.3): the contact law, wall segments, contact state.
+
+Sign conventions as for bonds: the contact force is the force of j on i, its normal part is
+positive in tension (so contact normal forces are <= 0: no tension). Units SI.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from solid import _contact_kernels, _kernels
+
+
+@dataclass(frozen=True)
+class ContactLaw:
+    """Linear spring-dashpot contact with Coulomb friction and optional rolling resistance.
+
+    Parameters
+    ----------
+    normal_stiffness : float
+        ``kn`` [N/m] (> 0): ``fn = -kn delta`` for the overlap ``delta`` [m].
+    shear_stiffness : float
+        ``ks`` [N/m] (>= 0) of the incremental shear spring.
+    friction_angle : float
+        Coulomb friction angle [deg] in ``[0, 90)``: ``|fs| <= tan(phi) kn delta``.
+    normal_viscosity, shear_viscosity : float
+        ``eta_n, eta_s`` [N s/m] (>= 0). The force acts only while the disks overlap; the
+        dashpot is not clipped, so the restitution is the analytic one of the linear
+        spring-dashpot.
+    rolling_stiffness : float
+        ``k_roll`` [N m/rad] (>= 0) of the rolling spring on ``w_j - w_i`` (0: off).
+    rolling_friction : float
+        ``mu_r`` (>= 0): the rolling moment is capped at ``mu_r R* kn delta``,
+        ``R* = r_i r_j / (r_i + r_j)``.
+    """
+
+    normal_stiffness: float
+    shear_stiffness: float
+    friction_angle: float = 30.0
+    normal_viscosity: float = 0.0
+    shear_viscosity: float = 0.0
+    rolling_stiffness: float = 0.0
+    rolling_friction: float = 0.0
+
+    def __post_init__(self):
+        if not (np.isfinite(self.normal_stiffness) and self.normal_stiffness > 0):
+            raise ValueError(f"normal_stiffness must be in (0, inf), got {self.normal_stiffness!r}")
+        for name in (
+            "shear_stiffness",
+            "normal_viscosity",
+            "shear_viscosity",
+            "rolling_stiffness",
+            "rolling_friction",
+        ):
+            v = getattr(self, name)
+            if not (np.isfinite(v) and v >= 0):
+                raise ValueError(f"{name} must be in [0, inf), got {v!r}")
+        if not (0.0 <= self.friction_angle < 90.0):
+            raise ValueError(f"friction_angle must be in [0, 90), got {self.friction_angle!r}")
+
+    @staticmethod
+    def damping_ratio_from_restitution(restitution: float) -> float:
+        """Damping ratio of a linear spring-dashpot with restitution coefficient ``e``.
+
+        ``zeta = -ln e / sqrt(pi^2 + ln^2 e)`` for ``0 < e <= 1``.
+        """
+        if not 0.0 < restitution <= 1.0:
+            raise ValueError(f"restitution must be in (0, 1], got {restitution!r}")
+        le = np.log(restitution)
+        return float(-le / np.sqrt(np.pi**2 + le * le))
+
+    @classmethod
+    def with_restitution(
+        cls,
+        normal_stiffness: float,
+        shear_stiffness: float,
+        friction_angle: float,
+        restitution: float,
+        reduced_mass: float,
+        **rolling,
+    ) -> ContactLaw:
+        """Contact law whose normal (and shear) viscosity gives restitution ``e``.
+
+        ``eta = 2 zeta sqrt(m* k)`` with ``m*`` the reduced mass of a typical pair [kg].
+        """
+        if not (np.isfinite(reduced_mass) and reduced_mass > 0):
+            raise ValueError(f"reduced_mass must be > 0 [kg], got {reduced_mass!r}")
+        zeta = cls.damping_ratio_from_restitution(restitution)
+        return cls(
+            normal_stiffness,
+            shear_stiffness,
+            friction_angle,
+            2.0 * zeta * np.sqrt(reduced_mass * normal_stiffness),
+            2.0 * zeta * np.sqrt(reduced_mass * shear_stiffness),
+            **rolling,
+        )
+
+    def params(self) -> np.ndarray:
+        """Kernel parameter vector (kn, ks, mu, eta_n, eta_s, k_roll, mu_roll)."""
+        return np.array(
+            [
+                self.normal_stiffness,
+                self.shear_stiffness,
+                np.tan(np.radians(self.friction_angle)),
+                self.normal_viscosity,
+                self.shear_viscosity,
+                self.rolling_stiffness,
+                self.rolling_friction,
+            ]
+        )
+
+
+@dataclass
+class Wall:
+    """A rigid line-segment wall, acting on both sides.
+
+    Parameters
+    ----------
+    start, end : (float, float)
+        End points [m].
+    velocity : (float, float)
+        Translation velocity [m/s] (the wall moves rigidly).
+    remove_at : float
+        Time [s] at which the wall vanishes (a trapdoor opening); ``inf`` for never.
+    """
+
+    start: tuple[float, float]
+    end: tuple[float, float]
+    velocity: tuple[float, float] = (0.0, 0.0)
+    remove_at: float = np.inf
+
+    def __post_init__(self):
+        if np.allclose(self.start, self.end):
+            raise ValueError(f"wall start and end coincide: {self.start}")
+        if not self.remove_at >= 0:
+            raise ValueError(f"remove_at must be >= 0 [s], got {self.remove_at!r}")
+
+
+@dataclass
+class ContactState:
+    """Verlet list and per-contact history (structure of arrays, ``n_contacts`` pairs).
+
+    ``i, j`` (i < j, sorted), ``bond`` (bond index of the pair or -1), ``shear_force`` [N] and
+    ``rolling_moment`` [N m] histories, ``out`` (Fx, Fy, torque_i, torque_j) of the force on i,
+    the CSR gather, and ``reference_position`` (positions at the last rebuild).
+    """
+
+    i: np.ndarray
+    j: np.ndarray
+    bond: np.ndarray
+    shear_force: np.ndarray
+    rolling_moment: np.ndarray
+    out: np.ndarray
+    offsets: np.ndarray
+    entries: np.ndarray
+    reference_position: np.ndarray
+    energy_blocks: np.ndarray
+
+    @property
+    def n(self) -> int:
+        """Number of listed pairs (within the skin; not all touching)."""
+        return self.i.shape[0]
+
+    @classmethod
+    def empty(cls, n_particles: int) -> ContactState:
+        """No contacts (a scene without contacts passes these to the kernels)."""
+        return cls(
+            i=np.zeros(0, np.int32),
+            j=np.zeros(0, np.int32),
+            bond=np.zeros(0, np.int64),
+            shear_force=np.zeros(0),
+            rolling_moment=np.zeros(0),
+            out=np.zeros((0, 4)),
+            offsets=np.zeros(n_particles + 1, np.int64),
+            entries=np.zeros(0, np.int32),
+            reference_position=np.zeros((1, 2)),
+            energy_blocks=np.zeros((1, 1)),
+        )
+
+    @classmethod
+    def build(cls, position, radius, skin, bonds, previous: ContactState | None) -> ContactState:
+        """Verlet list of pairs with gap < ``skin`` [m]; history copied from ``previous``."""
+        n = position.shape[0]
+        bond_start = np.searchsorted(bonds.i, np.arange(n + 1)).astype(np.int64)
+        pi, pj, pb = _contact_kernels.build_pairs(
+            position, radius, float(skin), bond_start, bonds.j, bonds.state
+        )
+        fs = np.zeros(pi.size)
+        mr = np.zeros(pi.size)
+        if previous is not None and previous.n:
+            _contact_kernels.transfer_history(
+                previous.i, previous.j, previous.shear_force, previous.rolling_moment,
+                pi, pj, fs, mr,
+            )  # fmt: skip
+        offsets, entries = _kernels.build_csr(n, pi, pj)
+        return cls(
+            i=pi,
+            j=pj,
+            bond=pb,
+            shear_force=fs,
+            rolling_moment=mr,
+            out=np.zeros((pi.size, 4)),
+            offsets=offsets,
+            entries=entries,
+            reference_position=position.copy(),
+            energy_blocks=np.zeros((max(1, -(-pi.size // _contact_kernels.BLOCK)), 1)),
+        )
+
+    def touching(self, position, radius, bond_state) -> np.ndarray:
+        """Mask of listed pairs that overlap and are not held by an unbroken bond."""
+        d = np.linalg.norm(position[self.j] - position[self.i], axis=1)
+        free = (self.bond < 0) | (bond_state[np.maximum(self.bond, 0)] == 2)
+        return free & (d < radius[self.i] + radius[self.j])
+
+
+def contact_omega2_bound(particles, law: ContactLaw, rotation: bool, walls: bool) -> float:
+    """Bound on ``omega^2`` [1/s^2] that contacts can add to a particle's Gershgorin row.
+
+    The smallest disk, touched by at most 6 others (8 with walls, which also touch it) of the
+    smallest or largest radius, over contact directions sampled every 7.5 degrees: the row
+    sums of the scaled spring block of one contact times the contact count.
+    """
+    r = particles.radius
+    mass = particles.mass
+    inertia = particles.inertia
+    k = int(np.argmin(r))
+    big = int(np.argmax(r))
+    count = 8 if walls else 6
+    best = 0.0
+    kn, ks = law.normal_stiffness, law.shear_stiffness
+    for q in (k, big):
+        ri, rj = r[k], r[q]
+        d = ri + rj
+        ai, aj = d * ri / d, d * rj / d
+        for ang in np.radians(np.arange(0.0, 90.0 + 1e-9, 7.5)):
+            n = np.array([np.cos(ang), np.sin(ang)])
+            s = np.array([-n[1], n[0]])
+            if rotation:
+                cn = np.array([-n[0], -n[1], 0.0, n[0], n[1], 0.0])
+                cs = np.array([-s[0], -s[1], -ai, s[0], s[1], -aj])
+                m = np.array([mass[k], mass[k], inertia[k], mass[q], mass[q], inertia[q]])
+                rows = 3
+            else:
+                cn = np.array([-n[0], -n[1], n[0], n[1]])
+                cs = np.array([-s[0], -s[1], s[0], s[1]])
+                m = np.array([mass[k], mass[k], mass[q], mass[q]])
+                rows = 2
+            block = kn * np.outer(cn, cn) + ks * np.outer(cs, cs)
+            if law.rolling_stiffness > 0 and rotation:
+                cr = np.array([0.0, 0.0, -1.0, 0.0, 0.0, 1.0])
+                block = block + law.rolling_stiffness * np.outer(cr, cr)
+            scaled = np.abs(block) / np.sqrt(np.outer(m, m))
+            best = max(best, float(scaled[:rows].sum(axis=1).max()))
+    return count * best
