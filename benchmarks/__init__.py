@@ -5,4 +5,4 @@ Each benchmark module defines ``run(quick: bool) -> list[dict]`` returning recor
 stated in the module docstrings and checked here, never in the test suite.
 """
 
-BENCHMARK_MODULES: tuple[str, ...] = ("bench_solid", "bench_fluid")
+BENCHMARK_MODULES: tuple[str, ...] = ("bench_solid", "bench_fluid", "bench_granular")

@@ -24,6 +24,11 @@ CASE_MODULES: tuple[str, ...] = (
     "darcy_transient_step",
     "darcy_stability",
     "hard_cases_fluid",
+    "sliding_block",
+    "normal_impact",
+    "brazilian_disc",
+    "uniaxial_compression",
+    "energy_balance",
 )
 
 
