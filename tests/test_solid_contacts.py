@@ -1,0 +1,175 @@
+"""Contacts and walls: detection against brute force, Newton 3, Coulomb cap, bond hand-off."""
+
+import numpy as np
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+import geometry
+import solid
+from solid import _contact_kernels
+from solid.contacts import ContactState
+
+SETTINGS = settings(max_examples=15, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+RHO, T = 2500.0, 0.01
+
+
+def _loose(positions, radii, law, **kw):
+    pk = geometry.Packing(positions, radii)
+    return solid.LatticeModel(
+        solid.Particles.from_packing(pk, RHO, T),
+        solid.Bonds.from_pairs(np.zeros((0, 2))),
+        solid.BondClassTable.from_classes([solid.BondClass(1.0, 0.0)]),
+        contact_law=law,
+        **kw,
+    )
+
+
+def _random_cloud(seed, n):
+    rng = np.random.default_rng(seed)
+    pos = rng.uniform(0, 0.2, size=(n, 2))
+    rad = rng.uniform(0.004, 0.012, size=n)
+    return pos, rad, rng
+
+
+@SETTINGS
+@given(seed=st.integers(0, 10_000), n=st.integers(2, 200), skin=st.floats(1e-4, 5e-3))
+def test_verlet_list_equals_brute_force(seed, n, skin):
+    pos, rad, rng = _random_cloud(seed, n)
+    pairs = np.array([(i, j) for i in range(n) for j in range(i + 1, n)]).reshape(-1, 2)
+    bonds = solid.Bonds.from_pairs(pairs[rng.random(len(pairs)) < 0.05])
+    c = ContactState.build(pos, rad, skin, bonds, None)
+    d = np.linalg.norm(pos[pairs[:, 1]] - pos[pairs[:, 0]], axis=1)
+    expect = pairs[d < rad[pairs[:, 0]] + rad[pairs[:, 1]] + skin]
+    got = np.column_stack([c.i, c.j])
+    np.testing.assert_array_equal(got, expect)  # same pairs, sorted by (i, j)
+    # bond index of listed bonded pairs
+    for k in range(c.n):
+        hit = np.flatnonzero((bonds.i == c.i[k]) & (bonds.j == c.j[k]))
+        assert c.bond[k] == (hit[0] if hit.size else -1)
+
+
+@SETTINGS
+@given(seed=st.integers(0, 10_000), phi=st.floats(0.0, 60.0), zeta=st.floats(0.0, 0.9))
+def test_contact_forces_equal_opposite_capped_and_only_on_overlap(seed, phi, zeta):
+    rng = np.random.default_rng(seed)
+    pk = geometry.triangular_lattice(12, 10, 0.01)
+    pos = pk.positions + rng.normal(scale=4e-4, size=pk.positions.shape)
+    rad = rng.uniform(0.0095, 0.0105, size=pk.n)
+    m = RHO * np.pi * 0.01**2 * T
+    eta = 2 * zeta * np.sqrt(m / 2 * 1e4)
+    law = solid.ContactLaw(1e4, 5e3, phi, eta, eta, rolling_stiffness=0.5, rolling_friction=0.1)
+    model = _loose(pos, rad, law)
+    p = model.particles
+    p.velocity[:] = rng.normal(scale=0.05, size=(p.n, 2))
+    p.spin[:] = rng.normal(scale=5.0, size=p.n)
+    model.step(5)
+    c = model.contacts
+    out = c.out
+    f = np.zeros((p.n, 2))
+    t = np.zeros(p.n)
+    np.add.at(f, c.i, out[:, :2])
+    np.add.at(f, c.j, -out[:, :2])
+    np.add.at(t, c.i, out[:, 2])
+    np.add.at(t, c.j, out[:, 3])
+    scale = np.abs(out).max() + 1e-300
+    assert np.abs(f.sum(axis=0)).max() <= 1e-12 * scale * max(c.n, 1)
+    x = p.position
+    torque = np.sum(x[:, 0] * f[:, 1] - x[:, 1] * f[:, 0]) + t.sum()
+    assert abs(torque) <= 1e-12 * scale * max(c.n, 1)
+    # forces only where disks overlap; shear within the Coulomb cap of the spring force
+    d = np.linalg.norm(x[c.j] - x[c.i], axis=1)
+    delta = rad[c.i] + rad[c.j] - d
+    n = (x[c.j] - x[c.i]) / d[:, None]
+    fs = -out[:, 0] * n[:, 1] + out[:, 1] * n[:, 0]
+    apart = delta <= 0
+    assert np.all(out[apart] == 0.0)
+    cap = np.tan(np.radians(phi)) * law.normal_stiffness * np.maximum(delta, 0)
+    assert np.all(np.abs(fs) <= cap * (1 + 1e-12) + 1e-12 * scale)
+    roll = np.abs(c.rolling_moment)
+    r_eff = rad[c.i] * rad[c.j] / (rad[c.i] + rad[c.j])
+    assert np.all(roll <= 0.1 * r_eff * law.normal_stiffness * np.maximum(delta, 0) + 1e-300)
+
+
+def test_history_survives_a_rebuild():
+    pos = np.array([[0.0, 0.0], [0.0199, 0.0]])
+    rad = np.full(2, 0.01)
+    law = solid.ContactLaw(1e5, 5e4, 40.0)
+    model = _loose(pos, rad, law)
+    model.hold([0], "all")
+    model.hold([1], "all", velocity=(0.0, 1e-3))  # shear the contact slowly
+    model.step(50)
+    fs_before = model.contacts.shear_force.copy()
+    assert np.abs(fs_before).max() > 0
+    model._rebuild_contacts()
+    np.testing.assert_array_equal(model.contacts.shear_force, fs_before)
+
+
+def test_bonded_pairs_get_no_contact_force_and_hand_over_on_separation():
+    r = 0.01
+    pk = geometry.Packing(np.array([[0.0, 0.0], [2 * r, 0.0]]), np.full(2, r))
+    bond = solid.BondClass(1e6, 5e5, 1e5, tensile_strength=5.0, cohesion=50.0)
+    law = solid.ContactLaw(1e6, 5e5, 30.0)
+    model = solid.LatticeModel.from_packing(pk, bond, RHO, T, reorder=False, contact_law=law)
+    model.hold([0], "all")
+    # push together: the bond (not the contact) carries the compression
+    model.hold([1], "x", velocity=(-1e-3, 0.0))
+    model.step(100)
+    assert model.bonds.state[0] == solid.INTACT
+    assert np.all(model.contacts.out == 0.0)
+    fn_bond, _ = model.bond_normal_shear()
+    assert fn_bond[0] < 0
+    # pull apart until the bond breaks in tension; no overlap then, so no contact force jump
+    model.hold([1], "x", velocity=(2e-3, 0.0))
+    for _ in range(2000):
+        model.step(1)
+        if model.bonds.state[0] == solid.SEPARATED:
+            break
+    assert model.bonds.state[0] == solid.SEPARATED
+    assert model.bonds.mode[0] == solid.MODE_TENSILE
+    assert np.all(model.contacts.out == 0.0)
+    # pushed back together, the contact law takes the pair over
+    model.hold([1], "x", velocity=(-2e-2, 0.0))
+    model.step(200)
+    d = np.linalg.norm(model.particles.position[1] - model.particles.position[0])
+    assert d < 2 * r
+    k = np.flatnonzero((model.contacts.i == 0) & (model.contacts.j == 1))[0]
+    assert model.contacts.bond[k] == 0
+    expect = -law.normal_stiffness * (2 * r - d)
+    assert np.isclose(model.contacts.out[k, 0], expect, rtol=1e-6)
+
+
+def test_trapdoor_wall_vanishes_at_its_time():
+    m = RHO * np.pi * 0.01**2 * T
+    y0 = 0.01 - m * 9.81 / 1e5  # resting overlap
+    pos = np.array([[0.0, y0]])
+    law = solid.ContactLaw(1e5, 5e4, 30.0)
+    model = _loose(
+        pos,
+        np.full(1, 0.01),
+        law,
+        gravity=(0.0, -9.81),
+        walls=[solid.Wall((-1.0, 0.0), (1.0, 0.0), remove_at=0.01)],
+    )
+    model.step(int(0.02 / model.time_step))
+    # resting on the floor until t = 0.01, then free fall for 0.01 s
+    fall = y0 - model.particles.position[0, 1]
+    assert abs(fall - 0.5 * 9.81 * 0.01**2) < 0.02 * 0.5 * 9.81 * 0.01**2
+    assert not model._wall_active[0]
+
+
+def test_moving_wall_work_enters_the_energy_balance():
+    pos = np.array([[0.0, 0.0105]])
+    law = solid.ContactLaw(1e5, 5e4, 30.0, 0.5, 0.5)
+    model = _loose(
+        pos,
+        np.full(1, 0.01),
+        law,
+        track_energy=True,
+        walls=[solid.Wall((-1.0, 0.0), (1.0, 0.0), velocity=(0.0, 0.2))],
+    )
+    model.set_time_step(0.05 * model.time_step)
+    model.step(4000)
+    e = model.energy()
+    assert model.particles.velocity[0, 1] > 0.1  # kicked upward by the wall
+    assert e.external_work > 0
+    assert abs(e.balance_error) < 2e-2 * e.external_work
