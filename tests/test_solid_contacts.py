@@ -6,7 +6,6 @@ from hypothesis import strategies as st
 
 import geometry
 import solid
-from solid import _contact_kernels
 from solid.contacts import ContactState
 
 SETTINGS = settings(max_examples=15, deadline=None, suppress_health_check=[HealthCheck.too_slow])
