@@ -2,11 +2,28 @@
 
 ``geometry`` owns everything that exists before the first time step: disk positions and radii
 (`Packing`), regular and random packings, the bonded pairs, region selections (holes, boundary
-strips), and Delaunay/dual-cell geometry of particle centres. It imports none of ``solid``,
-``fluid`` or ``coupling``; it returns plain numpy arrays and frozen dataclasses. Units SI.
+strips), macro-particles (grains) and joint sets, and Delaunay/dual-cell geometry of particle
+centres. It imports none of ``solid``, ``fluid`` or ``coupling``; it returns plain numpy
+arrays and frozen dataclasses. Units SI.
 """
 
 from geometry.bonding import find_bonds, morton_order
+from geometry.grains import (
+    INTER_GRAIN,
+    INTRA_GRAIN,
+    classify_bonds,
+    drop_inter_grain_bonds,
+    grain_solidity,
+    grow_grains,
+)
+from geometry.joints import (
+    JointSet,
+    assign_joint_class,
+    bonds_crossing,
+    joint_segments,
+    remove_crossing_bonds,
+    segments_intersect,
+)
 from geometry.mesh import TriangleMesh, delaunay_mesh
 from geometry.packing import Packing, square_lattice, triangular_lattice
 from geometry.regions import (
@@ -18,13 +35,25 @@ from geometry.regions import (
 )
 
 __all__ = [
+    "INTER_GRAIN",
+    "INTRA_GRAIN",
+    "JointSet",
     "Packing",
     "TriangleMesh",
+    "assign_joint_class",
+    "bonds_crossing",
     "boundary_strip",
+    "classify_bonds",
     "delaunay_mesh",
+    "drop_inter_grain_bonds",
     "find_bonds",
+    "grain_solidity",
+    "grow_grains",
+    "joint_segments",
     "morton_order",
+    "remove_crossing_bonds",
     "remove_in_circles",
+    "segments_intersect",
     "select_annulus",
     "select_box",
     "select_circle",

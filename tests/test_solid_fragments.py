@@ -1,0 +1,238 @@
+"""Fracture bookkeeping: fragments, sizes, passing distribution, fits, break counts."""
+
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+import geometry
+import solid
+from solid import fragments as fr
+
+SETTINGS = settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+
+
+def _union_find_labels(n, i, j, connect):
+    parent = list(range(n))
+
+    def find(a):
+        while parent[a] != a:
+            parent[a] = parent[parent[a]]
+            a = parent[a]
+        return a
+
+    for a, b, c in zip(i, j, connect, strict=True):
+        if c:
+            ra, rb = find(a), find(b)
+            if ra != rb:
+                parent[max(ra, rb)] = min(ra, rb)
+    roots = [find(a) for a in range(n)]
+    label, out = {}, []
+    for r in roots:  # number by first occurrence = lowest particle index
+        out.append(label.setdefault(r, len(label)))
+    return np.array(out)
+
+
+@SETTINGS
+@given(
+    seed=st.integers(0, 2**31 - 1),
+    n=st.integers(1, 80),
+    density=st.floats(0.0, 3.0),
+    with_yielded=st.booleans(),
+)
+def test_fragments_equal_union_find(seed, n, density, with_yielded):
+    rng = np.random.default_rng(seed)
+    nb = int(density * n)
+    i = rng.integers(0, n, nb)
+    j = rng.integers(0, n, nb)
+    state = rng.choice([solid.INTACT, solid.YIELDED, solid.SEPARATED], nb).astype(np.int8)
+    states = (solid.INTACT, solid.YIELDED) if with_yielded else (solid.INTACT,)
+    got = fr.fragments(n, i, j, state, connecting_states=states)
+    want = _union_find_labels(n, i, j, np.isin(state, states))
+    np.testing.assert_array_equal(got, want)
+
+
+def test_fragments_default_excludes_yielded():
+    i, j = np.array([0, 1, 2]), np.array([1, 2, 3])
+    st_ = np.array([solid.INTACT, solid.YIELDED, solid.SEPARATED], dtype=np.int8)
+    np.testing.assert_array_equal(fr.fragments(5, i, j, st_), [0, 0, 1, 2, 3])
+    both = fr.fragments(5, i, j, st_, connecting_states=(solid.INTACT, solid.YIELDED))
+    np.testing.assert_array_equal(both, [0, 0, 0, 1, 2])
+
+
+def test_fragment_sizes_match_particle_masses():
+    pk = geometry.triangular_lattice(6, 5, 0.01)
+    pk = geometry.Packing(pk.positions, pk.radii * np.linspace(0.8, 1.0, pk.n))
+    parts = solid.Particles.from_packing(pk, 2600.0, 0.05)
+    fid = np.arange(pk.n) % 4
+    sz = fr.fragment_sizes(fid, pk.radii, 0.05, 2600.0)
+    for f in range(4):
+        np.testing.assert_allclose(sz.mass[f], parts.mass[fid == f].sum(), rtol=1e-12)
+        np.testing.assert_allclose(sz.area[f], np.sum(np.pi * pk.radii[fid == f] ** 2))
+    np.testing.assert_allclose(sz.diameter, np.sqrt(4 * sz.area / np.pi))
+    np.testing.assert_array_equal(sz.n_particles, np.bincount(fid))
+    bulk = fr.fragment_sizes(fid, pk.radii, 0.05, 2600.0, packing_fraction=np.pi / (2 * 3**0.5))
+    np.testing.assert_allclose(bulk.area, sz.area * 2 * 3**0.5 / np.pi)
+    np.testing.assert_allclose(bulk.mass, sz.mass)
+    # a single disk of a fragment: diameter 2 r
+    one = fr.fragment_sizes(np.array([0]), np.array([0.3]), 1.0, 1.0)
+    np.testing.assert_allclose(one.diameter, [0.6])
+
+
+@SETTINGS
+@given(seed=st.integers(0, 2**31 - 1), n=st.integers(1, 50))
+def test_passing_distribution_brute_force(seed, n):
+    rng = np.random.default_rng(seed)
+    size = rng.choice(rng.uniform(0.1, 1.0, 10), n)  # repeated sizes too
+    mass = rng.uniform(0.0, 2.0, n)
+    mass[0] += 0.1
+    x, p = fr.passing_distribution(size, mass)
+    assert np.all(np.diff(x) > 0)
+    assert np.all(np.diff(p) >= 0)
+    assert p[-1] == pytest.approx(1.0)
+    for xk, pk in zip(x, p, strict=True):
+        assert pk == pytest.approx(mass[size <= xk].sum() / mass.sum())
+
+
+@SETTINGS
+@given(
+    x50=st.floats(0.01, 1.0),
+    n=st.floats(0.5, 4.0),
+    noise=st.sampled_from([0.0, 0.005]),
+    seed=st.integers(0, 1000),
+)
+def test_rosin_rammler_fit_recovers_parameters(x50, n, noise, seed):
+    rng = np.random.default_rng(seed)
+    x = x50 * np.geomspace(0.05, 5.0, 50)
+    p = np.clip(fr.rosin_rammler(x, x50, n) + noise * rng.normal(size=x.size), 0.0, 1.0)
+    fit = fr.fit_rosin_rammler(x, p)
+    # noise-free: measured errors ~1e-13; with 0.005 noise on P: measured up to ~1.5 %
+    tol = 1e-6 if noise == 0.0 else 0.05
+    assert fit.x50 == pytest.approx(x50, rel=tol)
+    assert fit.n == pytest.approx(n, rel=tol)
+    assert fit.rms <= 2 * noise + 1e-9
+
+
+@SETTINGS
+@given(
+    x50=st.floats(0.01, 0.5),
+    ratio=st.floats(2.0, 50.0),
+    b=st.floats(0.8, 4.0),
+    noise=st.sampled_from([0.0, 0.005]),
+    seed=st.integers(0, 1000),
+)
+def test_swebrec_fit_recovers_parameters(x50, ratio, b, noise, seed):
+    rng = np.random.default_rng(seed)
+    xmax = ratio * x50
+    x = np.geomspace(x50 / 20.0, xmax, 50)
+    p = np.clip(fr.swebrec(x, x50, xmax, b) + noise * rng.normal(size=x.size), 0.0, 1.0)
+    fit = fr.fit_swebrec(x, p)
+    tol = 1e-5 if noise == 0.0 else 0.10
+    assert fit.x50 == pytest.approx(x50, rel=tol)
+    assert fit.b == pytest.approx(b, rel=tol)
+    assert fit.xmax == pytest.approx(xmax, rel=tol if noise == 0.0 else 0.25)
+    assert fit.rms <= 2 * noise + 1e-9
+
+
+@pytest.mark.parametrize("kind", ["rr", "swebrec"])
+def test_fits_from_synthetic_fragment_population(kind):
+    # 500 equal-mass fragments at the mid-quantiles of a known distribution: the empirical
+    # mass-passing curve is within 1/500 of it
+    u = (np.arange(500) + 0.5) / 500
+    if kind == "rr":
+        d = 0.2 * (-np.log1p(-u) / np.log(2.0)) ** (1.0 / 1.3)
+        fit = fr.fit_rosin_rammler(*fr.passing_distribution(d, np.ones_like(d)))
+        assert fit.x50 == pytest.approx(0.2, rel=0.01)
+        assert fit.n == pytest.approx(1.3, rel=0.02)
+    else:
+        x50, xmax, b = 0.1, 0.8, 2.2
+        d = xmax * np.exp(-((1.0 / u - 1.0) ** (1.0 / b)) * np.log(xmax / x50))
+        fit = fr.fit_swebrec(*fr.passing_distribution(d, np.ones_like(d)))
+        assert fit.x50 == pytest.approx(x50, rel=0.01)
+        assert fit.b == pytest.approx(b, rel=0.03)
+        assert fit.xmax == pytest.approx(xmax, rel=0.03)
+
+
+def _synthetic_bonds(seed, nb=300):
+    rng = np.random.default_rng(seed)
+    state = rng.choice([0, 1, 2], nb).astype(np.int8)
+    mode = np.where(state == 0, 0, rng.choice([1, 2], nb)).astype(np.int8)
+    ty = np.where(state == 0, np.nan, rng.uniform(0.0, 1.0, nb))
+    ts = np.where(state == 2, ty + rng.uniform(0.0, 0.5, nb), np.nan)
+    i = rng.integers(0, 50, nb)
+    return SimpleNamespace(
+        i=i, j=(i + 1 + rng.integers(0, 48, nb)) % 50, state=state, mode=mode,
+        time_yield=ty, time_separation=ts,
+    )  # fmt: skip
+
+
+def test_break_counts_and_history_brute_force():
+    b = _synthetic_bonds(0)
+    c = fr.break_counts(b)
+    assert c.n_bonds == 300
+    assert c.intact + c.yielded + c.separated == 300
+    assert c.failed_tensile == sum(
+        (s != 0) and (m == 1) for s, m in zip(b.state, b.mode, strict=True)
+    )
+    assert c.failed_shear == sum(
+        (s != 0) and (m == 2) for s, m in zip(b.state, b.mode, strict=True)
+    )
+    assert c.separated_tensile == sum(
+        (s == 2) and (m == 1) for s, m in zip(b.state, b.mode, strict=True)
+    )
+    assert c.failed_tensile + c.failed_shear == c.yielded + c.separated
+    times = np.linspace(-0.1, 1.6, 30)
+    h = fr.break_history(b, times)
+    for k, t in enumerate(times):
+        assert h.failed_shear[k] == np.count_nonzero((b.mode == 2) & (b.time_yield <= t))
+        assert h.separated_tensile[k] == np.count_nonzero((b.mode == 1) & (b.time_separation <= t))
+    assert h.failed_tensile[-1] == c.failed_tensile
+    assert h.separated_shear[-1] == c.separated_shear
+    pos = np.random.default_rng(1).uniform(size=(50, 2))
+    cm = fr.crack_map(b, pos)
+    np.testing.assert_array_equal(np.sort(cm.index), np.flatnonzero(b.state == 2))
+    assert np.all(np.diff(cm.time) >= 0)
+    np.testing.assert_allclose(cm.midpoint, 0.5 * (pos[b.i[cm.index]] + pos[b.j[cm.index]]))
+    cy = fr.crack_map(b, pos, event="yield")
+    assert cy.index.size == c.yielded + c.separated
+    np.testing.assert_array_equal(cy.mode, b.mode[cy.index])
+
+
+def test_fracture_run_bookkeeping():
+    # a bonded strip pulled apart at constant speed: it breaks in tension, and the crack map,
+    # break counts and fragments agree with each other
+    pk = geometry.triangular_lattice(16, 4, 0.01)
+    bc = solid.BondClass(1e6, 4e5, 0.0, tensile_strength=50.0, cohesion=200.0)
+    model = solid.LatticeModel.from_packing(pk, bc, 2500.0, 0.01, reorder=False)
+    x = model.particles.position[:, 0]
+    left, right = np.flatnonzero(x < 0.015), np.flatnonzero(x > x.max() - 0.015)
+    model.hold(left, velocity=(0.0, 0.0))
+    model.hold(right, velocity=(0.5, 0.0))
+    model.step(3000)
+    b = model.bonds
+    counts = fr.break_counts(b)
+    assert counts.separated > 0
+    assert counts.failed_tensile > 0
+    fid = fr.fragments(model.particles.n, b.i, b.j, b.state)
+    assert fid[left[0]] != fid[right[0]]
+    cm = fr.crack_map(b, model.particles.position)
+    assert cm.index.size == counts.separated
+    assert np.all(np.isfinite(cm.time))
+    assert np.all(cm.time <= model.time)
+    h = fr.break_history(b, [model.time])
+    assert h.separated_tensile[0] + h.separated_shear[0] == counts.separated
+    sizes = fr.fragment_sizes(fid, model.particles.radius, 0.01, 2500.0)
+    np.testing.assert_allclose(sizes.mass.sum(), model.particles.mass.sum())
+
+
+def test_fit_validation():
+    with pytest.raises(ValueError, match="three distinct"):
+        fr.fit_rosin_rammler([0.1, 0.2], [0.3, 0.9])
+    with pytest.raises(ValueError, match=r"\[0, 1\]"):
+        fr.fit_swebrec([0.1, 0.2, 0.3], [0.3, 0.9, 1.5])
+    with pytest.raises(ValueError, match="packing_fraction"):
+        fr.fragment_sizes(np.zeros(2, int), np.ones(2), 1.0, 1.0, packing_fraction=0.0)
+    with pytest.raises(ValueError, match="event"):
+        fr.crack_map(_synthetic_bonds(0), np.zeros((50, 2)), event="bogus")
