@@ -31,8 +31,11 @@ bytes_per_particle : float
     class table, CSR adjacency, the per-bond scratch ``_out``, energy blocks, ``order``),
     measured by walking the model's attributes, divided by ``n_particles`` [B].
 load_1min : float
-    1-minute load average of the machine just before the measurement (timings on a shared
-    2-core machine are only comparable at similar load).
+    1-minute load average of the machine just before the measurement.
+other_cpu : float
+    CPU cores used by other processes during the timed repeats (from ``/proc/stat`` minus this
+    process; NaN off Linux). Timings on a shared 2-core machine are only comparable at similar
+    values; 2-thread figures need it near 0.
 
 Targets (informational: printed as PASS/MISS, never asserted in tests)
 ----------------------------------------------------------------------
@@ -164,6 +167,19 @@ def model_nbytes(model: solid.LatticeModel) -> int:
     return int(sum(a.nbytes for a in seen.values()))
 
 
+def _busy_seconds() -> tuple[float, float]:
+    """(CPU seconds busy on the whole machine, CPU seconds of this process); NaN off Linux."""
+    t = os.times()
+    mine = t.user + t.system
+    try:
+        with open("/proc/stat", encoding="ascii") as fh:
+            fields = [int(v) for v in fh.readline().split()[1:8]]
+    except (OSError, ValueError):  # pragma: no cover - not Linux
+        return float("nan"), mine
+    busy = sum(fields) - fields[3] - fields[4]  # minus idle and iowait
+    return busy / os.sysconf("SC_CLK_TCK"), mine
+
+
 def _load_1min() -> float:
     try:
         return float(os.getloadavg()[0])
@@ -215,7 +231,12 @@ def measure(
                 break
             steps = max(steps + 1, math.ceil(steps * min(8.0, 1.2 * min_wall_s / t)))
     load = _load_1min()
+    busy0, mine0 = _busy_seconds()
+    t0 = time.perf_counter()
     wall = _time_steps(model, steps, repeats)
+    busy1, mine1 = _busy_seconds()
+    other_cpu = ((busy1 - busy0) - (mine1 - mine0)) / (time.perf_counter() - t0)
+    other_cpu = max(0.0, other_cpu) if math.isfinite(other_cpu) else float("nan")
     n, nb = model.particles.n, model.bonds.n
     return {
         "kernel": KERNEL,
@@ -229,6 +250,7 @@ def measure(
         "particle_steps_per_s": n * steps / wall,
         "bytes_per_particle": model_nbytes(model) / n,
         "load_1min": load,
+        "other_cpu": other_cpu,
     }
 
 
@@ -263,7 +285,7 @@ def format_table(records: list[dict]) -> str:
     head = (
         f"{'kernel':<12}{'n_particles':>12}{'n_bonds':>10}{'thr':>4}{'rot':>5}{'steps':>7}"
         f"{'wall_s':>8}{'bond_upd/s':>12}{'part_stp/s':>12}{'ns/p-step':>10}{'B/part':>8}"
-        f"{'load':>6}  target"
+        f"{'load':>6}{'other':>6}  target"
     )
     lines = [head, "-" * len(head)]
     for r in records:
@@ -273,7 +295,7 @@ def format_table(records: list[dict]) -> str:
             f"{r['kernel']:<12}{r['n_particles']:>12d}{r['n_bonds']:>10d}{r['threads']:>4d}"
             f"{'on' if r['rotation'] else 'off':>5}{r['steps']:>7d}{r['wall_s']:>8.3f}"
             f"{r['bond_updates_per_s']:>12.3e}{r['particle_steps_per_s']:>12.3e}{ns:>10.2f}"
-            f"{bpp:>8.1f}{r['load_1min']:>6.2f}  {_target_note(r)}"
+            f"{bpp:>8.1f}{r['load_1min']:>6.2f}{r['other_cpu']:>6.2f}  {_target_note(r)}"
         )
     if records:
         worst = max(r["bytes_per_particle"] for r in records)
@@ -334,7 +356,8 @@ def run(quick: bool = False, threads: list[int] | None = None) -> list[dict]:
                     print(
                         f"bench_solid: n={rec['n_particles']} rotation={rotation} threads={thr}: "
                         f"{rec['bond_updates_per_s']:.3e} bond-updates/s "
-                        f"(load {rec['load_1min']:.2f})",
+                        f"(load {rec['load_1min']:.2f}, other processes "
+                        f"{rec['other_cpu']:.2f} cores)",
                         file=sys.stderr,
                         flush=True,
                     )

@@ -59,6 +59,7 @@ def test_record_fields_and_consistency():
     assert rec["rotation"] is True
     assert rec["steps"] == 5
     assert rec["wall_s"] > 0
+    assert rec["other_cpu"] >= 0 or np.isnan(rec["other_cpu"])
     np.testing.assert_allclose(rec["bond_updates_per_s"], rec["n_bonds"] * 5 / rec["wall_s"])
     np.testing.assert_allclose(rec["particle_steps_per_s"], 400 * 5 / rec["wall_s"])
     # The walker finds at least every array the model is known to hold while stepping.
