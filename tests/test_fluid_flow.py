@@ -159,12 +159,11 @@ def test_explicit_above_limit_grows_below_decays(mesh):
             permeability=1e-12,
             porosity=0.2,
             pressure=p0,
-            scheme=Explicit(safety=1.0, subcycle=False),
+            scheme=Explicit(check_limit=False),
         )
         dt = factor * flow.stable_time_step()
-        flow.scheme = Explicit(safety=1.0, subcycle=True)
         for _ in range(300):
-            flow._explicit_substep(dt, None)
+            flow.advance(dt)
         spread = np.ptp(flow.pressure)
         assert (spread > np.ptp(p0)) == grows
 

@@ -61,23 +61,46 @@ class PressureBC:
     Parameters
     ----------
     nodes : array_like of int
-        Node indices (at least one).
-    pressure : float or callable
-        Pressure [Pa], constant or ``f(t)``.
+        Node indices (at least one; with per-node values, no repeats).
+    pressure : float, array_like or callable
+        Pressure [Pa]: a constant, one constant per node of ``nodes`` (e.g. a hydrostatic
+        profile), or ``f(t) -> float`` applied to every node.
     """
 
     nodes: np.ndarray
-    pressure: float | Callable[[float], float]
+    pressure: float | np.ndarray | Callable[[float], float]
 
     def __post_init__(self):
-        object.__setattr__(self, "nodes", _node_array("PressureBC.nodes", self.nodes))
-        if not callable(self.pressure) and not np.isfinite(self.pressure):
+        if callable(self.pressure):
+            object.__setattr__(self, "nodes", _node_array("PressureBC.nodes", self.nodes))
+            return
+        values = np.asarray(self.pressure, dtype=np.float64)
+        if values.ndim == 0:
+            object.__setattr__(self, "nodes", _node_array("PressureBC.nodes", self.nodes))
+            if not np.isfinite(values):
+                raise ValueError(
+                    f"PressureBC.pressure must be finite or callable, got {self.pressure!r}"
+                )
+            return
+        nodes = np.asarray(self.nodes, dtype=np.int64).ravel()
+        if values.shape != nodes.shape or nodes.size == 0:
             raise ValueError(
-                f"PressureBC.pressure must be finite or callable, got {self.pressure!r}"
+                f"PressureBC.pressure per node must have the shape of nodes {nodes.shape}, "
+                f"got {values.shape}"
             )
+        order = np.argsort(nodes, kind="stable")
+        nodes, values = nodes[order], values[order]
+        if np.any(np.diff(nodes) == 0):
+            raise ValueError("PressureBC.nodes must not repeat when pressures are given per node")
+        if not np.all(np.isfinite(values)):
+            raise ValueError("PressureBC.pressure values must be finite")
+        object.__setattr__(self, "nodes", nodes)
+        object.__setattr__(self, "pressure", values)
 
-    def value(self, t: float) -> float:
-        """Pressure at time ``t`` [Pa]."""
+    def value(self, t: float):
+        """Pressure at time ``t`` [Pa]: a float, or an array with one value per node."""
+        if isinstance(self.pressure, np.ndarray):
+            return self.pressure
         v = float(self.pressure(t)) if callable(self.pressure) else float(self.pressure)
         if not np.isfinite(v):
             raise ValueError(f"PressureBC.pressure({t!r}) = {v!r} is not finite")

@@ -291,7 +291,12 @@ class DarcyFlow:
         records = []
         newton = 0
         t_end = self.time + dt
-        if isinstance(scheme, Explicit):
+        if isinstance(scheme, Explicit) and not scheme.check_limit:
+            self._explicit_substep(dt, t_end)
+            n_sub = 1
+            if report_substeps:
+                records.append(self._balance())
+        elif isinstance(scheme, Explicit):
             limit = self.stable_time_step()
             if not scheme.subcycle and dt > scheme.safety * limit:
                 raise ValueError(

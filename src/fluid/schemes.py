@@ -38,10 +38,14 @@ class Explicit:
     subcycle : bool
         True: a step above ``safety`` times the limit is split into equal substeps; False: it
         raises ValueError.
+    check_limit : bool
+        False runs every requested step as one substep whatever the limit: for stability
+        studies only (`verification.darcy_stability`), an explicit opt-out, never a default.
     """
 
     safety: float = 0.9
     subcycle: bool = True
+    check_limit: bool = True
 
     def __post_init__(self):
         if not (np.isfinite(self.safety) and 0 < self.safety <= 1):
