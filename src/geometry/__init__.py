@@ -26,6 +26,7 @@ from geometry.joints import (
 )
 from geometry.mesh import TriangleMesh, delaunay_mesh
 from geometry.packing import Packing, square_lattice, triangular_lattice
+from geometry.random_packing import RECOMMENDED_BOND_GAP, random_packing
 from geometry.regions import (
     boundary_strip,
     remove_in_circles,
@@ -39,6 +40,7 @@ __all__ = [
     "INTRA_GRAIN",
     "JointSet",
     "Packing",
+    "RECOMMENDED_BOND_GAP",
     "TriangleMesh",
     "assign_joint_class",
     "bonds_crossing",
@@ -51,6 +53,7 @@ __all__ = [
     "grow_grains",
     "joint_segments",
     "morton_order",
+    "random_packing",
     "remove_crossing_bonds",
     "remove_in_circles",
     "segments_intersect",
