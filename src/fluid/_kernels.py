@@ -23,6 +23,7 @@ entries: results do not depend on the number of threads.
 from __future__ import annotations
 
 import os
+from contextlib import contextmanager
 
 import numba
 import numpy as np
@@ -33,6 +34,28 @@ if "NUMBA_THREADING_LAYER" not in os.environ:
 
 LIQUID = 0
 GAS = 1
+
+#: Below this many nodes the kernels run on one thread (`serial_below`): a parallel region
+#: costs microseconds to start and, on a loaded machine, milliseconds when a worker thread is
+#: descheduled, while the whole kernel takes a few tens of microseconds.
+PARALLEL_MIN_NODES = 20_000
+
+
+@contextmanager
+def serial_below(n_nodes: int):
+    """Run the enclosed kernels on one numba thread when ``n_nodes < PARALLEL_MIN_NODES``.
+
+    Results are identical either way (every kernel writes per node, in a fixed order).
+    """
+    if n_nodes >= PARALLEL_MIN_NODES or numba.get_num_threads() == 1:
+        yield
+        return
+    previous = numba.get_num_threads()
+    numba.set_num_threads(1)
+    try:
+        yield
+    finally:
+        numba.set_num_threads(previous)
 
 
 @njit(cache=True)

@@ -15,6 +15,7 @@ prescribed-pressure nodes and ``inflow`` the prescribed inflow (`InflowBC`).
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
@@ -34,6 +35,17 @@ from geometry.mesh import TriangleMesh
 __all__ = ["DarcyFlow", "MassBalance", "StepReport", "steady_pressure"]
 
 FREE, PRESCRIBED = 1, 2
+
+
+def _serial_if_small(method):
+    """Run a kernel-calling method on one thread for small meshes (`_kernels.serial_below`)."""
+
+    @functools.wraps(method)
+    def wrapper(self, *args, **kwargs):
+        with _kernels.serial_below(self.mesh.n_nodes):
+            return method(self, *args, **kwargs)
+
+    return wrapper
 
 
 @dataclass(frozen=True)
@@ -249,12 +261,29 @@ class DarcyFlow:
         self._version += 1
 
     # ----------------------------------------------------------------- time step
-    def stable_time_step(self) -> float:
-        """Explicit (forward Euler) stable step at the current state [s], Gershgorin per node.
+    @_serial_if_small
+    def stable_time_step(self, method: str = "gershgorin") -> float:
+        """Explicit (forward Euler) stable step at the current state [s].
 
-        ``min_a 2 S_a / R_a`` over free nodes (see `fluid._kernels.gershgorin_steps`); for the
-        liquid ``min_a V_a / (B sum_b |C_ab|)``. ``inf`` when no free node has a flow.
+        Parameters
+        ----------
+        method : {"gershgorin", "spectral"}
+            ``"gershgorin"`` (default, DESIGN 1.6): ``min_a 2 S_a / R_a`` over free nodes, a
+            guaranteed bound (see `fluid._kernels.gershgorin_steps`); for the liquid
+            ``min_a V_a / (B sum_b |C_ab|)``. It is conservative by the shape of the top
+            mode: 25 % on a triangular lattice, about 30-40 % on packings.
+            ``"spectral"``: ``2 / lambda`` with ``lambda`` the Lanczos (``eigsh``) estimate of
+            the largest eigenvalue of ``S^-1/2 K_ff S^-1/2`` plus its residual norm (an upper
+            bound of the eigenvalue found), with ``K`` linearised at the current state for a
+            gas (side densities frozen). Sharp to the Lanczos tolerance; cached for a liquid
+            while permeability and pore volume are unchanged.
+
+        Returns ``inf`` when no free node has a flow.
         """
+        if method == "spectral":
+            return self._spectral_step()
+        if method != "gershgorin":
+            raise ValueError(f"method must be 'gershgorin' or 'spectral', got {method!r}")
         out = np.empty(self.mesh.n_nodes)
         op = self.operator
         _kernels.gershgorin_steps(
@@ -268,6 +297,40 @@ class DarcyFlow:
             out,
         )
         return float(out.min()) if out.size else math.inf
+
+    def _spectral_step(self) -> float:
+        kind = self._eos[0]
+        key = ("spectral", self._version)
+        if kind == _kernels.LIQUID and getattr(self, "_spectral_key", None) == key:
+            return self._spectral_value
+        f = self._free
+        if f.size == 0:
+            return math.inf
+        op = self.operator
+        if kind == _kernels.LIQUID:
+            cond = op.conductance
+            storage = self._volume[f] / self.fluid.bulk_modulus
+        else:
+            r = self.fluid.relative_density(self._pressure)
+            rows = np.repeat(np.arange(self.mesh.n_nodes), np.diff(op.indptr))
+            cond = op.conductance * 0.5 * (r[rows] + r[op.neighbours])
+            storage = self._volume[f] * r[f] / (self.fluid.gamma * self._pressure[f])
+        n = self.mesh.n_nodes
+        rows = np.repeat(np.arange(n), np.diff(op.indptr))
+        k = sp.csr_matrix((-cond, op.neighbours, op.indptr), shape=(n, n))
+        k = k + sp.diags(np.bincount(rows, weights=cond, minlength=n))
+        scale = sp.diags(1.0 / np.sqrt(storage))
+        a = (scale @ k.tocsr()[f][:, f] @ scale).tocsr()
+        if f.size <= 64:
+            lam = float(np.linalg.eigvalsh(a.toarray()).max())
+        else:
+            theta, vec = spla.eigsh(a, k=1, which="LA", tol=1e-10)
+            v = vec[:, 0]
+            lam = float(theta[0] + np.linalg.norm(a @ v - theta[0] * v))
+        value = 2.0 / lam if lam > 0 else math.inf
+        if kind == _kernels.LIQUID:
+            self._spectral_key, self._spectral_value = key, value
+        return value
 
     def advance(self, dt: float, report_substeps: bool = False) -> StepReport:
         """Advance the pressure by ``dt`` [s] with the scheme, sub-cycling as it requires.
@@ -297,7 +360,7 @@ class DarcyFlow:
             if report_substeps:
                 records.append(self._balance())
         elif isinstance(scheme, Explicit):
-            limit = self.stable_time_step()
+            limit = self.stable_time_step(scheme.limit)
             if not scheme.subcycle and dt > scheme.safety * limit:
                 raise ValueError(
                     f"time step dt = {dt:.6g} s exceeds the explicit stable limit "
@@ -314,7 +377,7 @@ class DarcyFlow:
                         records.append(self._balance())
             else:
                 while self.time < t_end:
-                    lim = scheme.safety * self.stable_time_step()
+                    lim = scheme.safety * self.stable_time_step(scheme.limit)
                     remaining = t_end - self.time
                     last = remaining <= lim * (1 + 1e-12)
                     h = remaining if last else min(lim, 0.5 * remaining)
@@ -347,6 +410,7 @@ class DarcyFlow:
         )
 
     # ----------------------------------------------------------------- schemes
+    @_serial_if_small
     def _explicit_substep(self, h: float, t_new: float | None) -> None:
         op = self.operator
         kind, bulk, pref, gamma = self._eos
@@ -390,6 +454,7 @@ class DarcyFlow:
         t1 = self.time + h if t_new is None else t_new
         self._finish_substep(t1, p_new, h * float(np.sum(d_in)), h * float(np.sum(q)))
 
+    @_serial_if_small
     def _diagonal_substep(self, h: float, t_new: float | None) -> None:
         op = self.operator
         kind, bulk, pref, gamma = self._eos
@@ -434,6 +499,7 @@ class DarcyFlow:
         t1 = self.time + h if t_new is None else t_new
         self._finish_substep(t1, p_new, h * float(np.sum(d_in)), h * float(np.sum(q)))
 
+    @_serial_if_small
     def _theta_substep(self, h: float, t_new: float | None) -> int:
         theta = self.scheme.theta
         t0 = self.time

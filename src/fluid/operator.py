@@ -67,7 +67,8 @@ def triangle_gradients(mesh: TriangleMesh, pressure) -> np.ndarray:
     """
     p = _as_nodal(mesh, pressure, "pressure")
     out = np.empty((mesh.n_triangles, 2))
-    _kernels.triangle_gradients(mesh.points, mesh.triangles, p, out)
+    with _kernels.serial_below(mesh.n_nodes):
+        _kernels.triangle_gradients(mesh.points, mesh.triangles, p, out)
     return out
 
 
@@ -125,14 +126,16 @@ class FlowOperator:
         p = _as_nodal(self.mesh, pressure, "pressure")
         if out is None:
             out = np.empty(self.n_nodes)
-        _kernels.outflow_linear(self.indptr, self.neighbours, self.conductance, p, out)
+        with _kernels.serial_below(self.n_nodes):
+            _kernels.outflow_linear(self.indptr, self.neighbours, self.conductance, p, out)
         return out
 
     def side_flows(self, pressure) -> np.ndarray:
         """Flow along each side from ``sides[s, 0]`` to ``sides[s, 1]`` [m^3/s]."""
         p = _as_nodal(self.mesh, pressure, "pressure")
         out = np.empty(self.mesh.n_sides)
-        _kernels.side_flows(self.mesh.sides, self.side_conductance, p, out)
+        with _kernels.serial_below(self.n_nodes):
+            _kernels.side_flows(self.mesh.sides, self.side_conductance, p, out)
         return out
 
     def matrix(self) -> sp.csr_matrix:

@@ -41,15 +41,23 @@ class Explicit:
     check_limit : bool
         False runs every requested step as one substep whatever the limit: for stability
         studies only (`verification.darcy_stability`), an explicit opt-out, never a default.
+    limit : {"gershgorin", "spectral"}
+        How the stable step is predicted (`DarcyFlow.stable_time_step`): the per-node
+        Gershgorin bound (default) or the sharper Lanczos estimate.
     """
 
     safety: float = 0.9
     subcycle: bool = True
     check_limit: bool = True
+    limit: str = "gershgorin"
 
     def __post_init__(self):
         if not (np.isfinite(self.safety) and 0 < self.safety <= 1):
             raise ValueError(f"Explicit.safety must be in (0, 1], got {self.safety!r}")
+        if self.limit not in ("gershgorin", "spectral"):
+            raise ValueError(
+                f"Explicit.limit must be 'gershgorin' or 'spectral', got {self.limit!r}"
+            )
 
 
 @dataclass(frozen=True)
