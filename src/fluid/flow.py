@@ -526,8 +526,14 @@ class DarcyFlow:
             if self._lu_key != key:
                 data = self._matrix_data(theta, h, storage)
                 self._lu = self._factorize(data)
+                self._lu_matrix = self._last_matrix
                 self._lu_key = key
-            p_new[f] = self._lu.solve(rhs)
+            x = self._lu.solve(rhs)
+            # the balance closes to the residual of the solve: refine once when it is large
+            residual = rhs - self._lu_matrix @ x
+            if np.max(np.abs(residual)) > 1e-13 * np.max(np.abs(rhs)):
+                x += self._lu.solve(residual)
+            p_new[f] = x
             q_new = self.operator.outflow(p_new)
             d_in = -h * (theta * np.sum(q_new[f]) + (1 - theta) * np.sum(q_old[f]))
             iterations = 0
@@ -768,6 +774,7 @@ class DarcyFlow:
         pat = self._pattern
         nf = pat["nf"]
         a = sp.csr_matrix((data, pat["ff_indices"], pat["ff_indptr"]), shape=(nf, nf))
+        self._last_matrix = a
         self._factorizations += 1
         return spla.splu(a.tocsc(), permc_spec="MMD_AT_PLUS_A")
 
