@@ -15,17 +15,17 @@
    peak, linear decay to the 0.1 MPa ambient in 2 ms), the outer edge is ambient. Backward
    Euler with Newton iterations, steps of 2e-5 s to 4 ms. Checked: positive and within
    ``[ambient, peak]``, mass balance to 1e-8; the explicit scheme with state-dependent
-   sub-cycling is run on the same problem (balance to 1e-11: round-off over about 3000
-   substeps) and the difference is reported.
+   sub-cycling is run on the same problem (balance to 1e-10: round-off accumulated over 3e3
+   to 1e4 substeps) and the difference is reported.
 3. *Water (B = 2.2 GPa) in a fracture of aperture 1 mm.* The fracture plane as a strip of
    particle centres (square lattice, 10 m long, spacing 0.05 m small, 0.025 m full) with
    thickness = aperture, porosity 1 and the cubic-law permeability ``w^2 / 12``: diffusivity
    ``D = 1.8e5 m^2/s``. A 1 MPa step at ``x = 0``; coupling steps of 1e-7 s to 1e-5 s. The
    explicit scheme refuses the coupling step (``subcycle=False``) and sub-cycles it by
-   default; backward Euler and Crank-Nicolson take it directly. Checked per scheme: bounded
-   (reported only for Crank-Nicolson, which rings after the step: it is A- but not
-   L-stable), mass balance (1e-12 explicit, 1e-10 implicit), max error against ``erfc`` (the
-   half-space solution: ``sqrt(D T) = 1.35 m``).
+   default; backward Euler and Crank-Nicolson take it directly. Checked per scheme: bounded,
+   mass balance (1e-12 explicit, 1e-10 implicit), max error against ``erfc`` (the half-space
+   solution: ``sqrt(D T) = 1.35 m``). For Crank-Nicolson the bound and the error are reported
+   only: it is A- but not L-stable and rings after the step (overshoot 20-50 %).
 
 Expected runtime: small about 5 s, full about 60 s.
 """
@@ -69,7 +69,8 @@ def fracture_contrast(size: str) -> list[Record]:
     i, j = mesh.sides[:, 0], mesh.sides[:, 1]
     frac = on_row[i] & on_row[j] & (np.maximum(pts[i, 0], pts[j, 0]) <= 0.6 + 1e-9)
     k = np.where(frac, 1e-10, 1e-18)
-    mouth = np.flatnonzero(on_row & (pts[:, 0] < 0.5 * h))
+    row_x = np.where(on_row, pts[:, 0], np.inf)
+    mouth = np.flatnonzero(on_row & (row_x <= row_x.min() + 1e-9))
     tip = np.flatnonzero(
         on_row & (np.abs(pts[:, 0] - pts[on_row][pts[on_row, 0] <= 0.6 + 1e-9, 0].max()) < 1e-9)
     )
@@ -212,8 +213,8 @@ def gas_borehole(size: str) -> list[Record]:
             "min_Pa": low,
             "max_Pa": high,
         }
-        # explicit: round-off accumulated over about 3000 substeps of a nonlinear update
-        tol = 1e-8 if name == "backward Euler" else 1e-11
+        # explicit: round-off accumulated over 3e3 (small) to 1e4 (full) nonlinear substeps
+        tol = 1e-8 if name == "backward Euler" else 1e-10
         records += [
             Record(
                 CASE,
@@ -289,7 +290,7 @@ def water_fracture(size: str) -> list[Record]:
     for name, scheme, tol_err in (
         ("explicit", Explicit(), 5e-3),
         ("backward Euler", BACKWARD_EULER, 5e-3),
-        ("Crank-Nicolson", CRANK_NICOLSON, 5e-3),
+        ("Crank-Nicolson", CRANK_NICOLSON, None),
     ):
         flow = make(scheme)
         substeps, low, high = 0, 0.0, 0.0
@@ -329,7 +330,8 @@ def water_fracture(size: str) -> list[Record]:
             Record(
                 CASE,
                 params,
-                f"1 mm fracture, {name}: max error vs erfc / p0",
+                f"1 mm fracture, {name}: max error vs erfc / p0"
+                + (" (report)" if tol_err is None else ""),
                 err,
                 tol_err,
                 t["wall_s"],

@@ -1,0 +1,233 @@
+"""Fluid throughput: explicit operator, the three schemes, and scipy's direct solve.
+
+Meshes: Delaunay meshes of triangular lattices of about 1e4, 1e5 and 1e6 particle centres
+(quick: 1e4 only), lattice order; water-like liquid, left edge at 1 MPa, no flow elsewhere.
+Kernels timed (records ``{kernel, n_nodes, n_sides, threads, steps, wall_s, step_s,
+sides_per_s}``):
+
+- ``fluid_operator``: the matrix-free operator ``Q = K p`` (numba kernel alone);
+- ``fluid_explicit``: one explicit step, operator and update fused (numba kernel), and
+  ``fluid_explicit_step``: the same through `fluid.DarcyFlow.advance` (Python orchestration,
+  boundary conditions, bookkeeping);
+- ``fluid_diagonal``: one step of the seed's diagonal scheme (numba kernel);
+- ``fluid_implicit_first``: the first backward-Euler step (assembly, SuperLU factorisation,
+  solve) and ``fluid_implicit``: a step with the factorisation reused (``threads`` = 1: SuperLU
+  is serial);
+- ``scipy_spsolve``: ``scipy.sparse.linalg.spsolve`` of the same system (factorise and solve
+  each time).
+
+The numba kernels are timed at each thread count (``numba.set_num_threads``; default 1 and
+all); the ``_step`` record uses `DarcyFlow` as a user would (one thread below 2e4 nodes).
+Full runs add the work-precision rows of `verification.darcy_transient_step` (kernel
+``transient_<scheme>``, with ``error`` and ``h_m``, ``dt_s``).
+
+Targets (DESIGN / issue 3): at 1e4 nodes an explicit step under 1 ms and an implicit step with
+a reused factorisation under 10 ms; at 1e6 nodes the explicit operator above 5e7 sides/s on
+2 threads. For scale: an established pore-scale flow coupling spends 0.22 s per flow step at
+1e4 particles (3D).
+"""
+
+from __future__ import annotations
+
+import time
+
+import numba
+import numpy as np
+import scipy.sparse.linalg as spla
+
+import geometry
+from fluid import BACKWARD_EULER, DarcyFlow, Explicit, Liquid, PressureBC, _kernels
+
+WATER = Liquid(bulk_modulus=2.2e9, viscosity=1e-3)
+
+
+def _flow(n_nodes: int, scheme):
+    side = int(round(np.sqrt(n_nodes)))
+    mesh = geometry.delaunay_mesh(geometry.triangular_lattice(side, side, 0.005))
+    left = np.flatnonzero(mesh.points[:, 0] < 0.004)
+    return DarcyFlow(
+        mesh,
+        WATER,
+        permeability=1e-12,
+        porosity=0.1,
+        pressure=0.0,
+        pressure_bcs=[PressureBC(left, 1e6)],
+        scheme=scheme,
+    )
+
+
+def _repeat(fn, min_time: float, max_reps: int):
+    """Call ``fn`` until ``min_time`` [s] has passed (at least 3 times); return (reps, wall)."""
+    fn()  # warm-up (compilation, caches)
+    reps, t0 = 0, time.perf_counter()
+    while reps < 3 or (time.perf_counter() - t0 < min_time and reps < max_reps):
+        fn()
+        reps += 1
+    return reps, time.perf_counter() - t0
+
+
+def _record(kernel, flow, threads, steps, wall, **extra):
+    ns = flow.mesh.n_sides
+    step = wall / steps
+    return {
+        "kernel": kernel,
+        "n_nodes": flow.mesh.n_nodes,
+        "n_sides": ns,
+        "threads": threads,
+        "steps": steps,
+        "wall_s": wall,
+        "step_s": step,
+        "sides_per_s": ns / step,
+        **extra,
+    }
+
+
+def bench_size(n_nodes: int, threads: list[int], min_time: float) -> list[dict]:
+    """All records at one mesh size."""
+    records = []
+    flow = _flow(n_nodes, Explicit())
+    op = flow.operator
+    p = np.random.default_rng(0).normal(size=flow.mesh.n_nodes) * 1e5
+    out = np.empty_like(p)
+    d_in = np.empty_like(p)
+    storage = flow.pore_volume / WATER.bulk_modulus
+    q = np.zeros_like(p)
+    state = flow._state
+    dt = 0.9 * flow.stable_time_step()
+    previous = numba.get_num_threads()
+    try:
+        for t in threads:
+            numba.set_num_threads(t)
+            reps, wall = _repeat(
+                lambda: _kernels.outflow_linear(op.indptr, op.neighbours, op.conductance, p, out),
+                min_time,
+                100000,
+            )
+            records.append(_record("fluid_operator", flow, t, reps, wall))
+            reps, wall = _repeat(
+                lambda: _kernels.explicit_liquid(
+                    op.indptr, op.neighbours, op.conductance, p, storage, q, state, dt, out, d_in
+                ),
+                min_time,
+                100000,
+            )
+            records.append(_record("fluid_explicit", flow, t, reps, wall))
+            reps, wall = _repeat(
+                lambda: _kernels.diagonal_liquid(
+                    op.indptr,
+                    op.neighbours,
+                    op.conductance,
+                    p,
+                    storage,
+                    q,
+                    state,
+                    10 * dt,
+                    out,
+                    d_in,
+                ),
+                min_time,
+                100000,
+            )
+            records.append(_record("fluid_diagonal", flow, t, reps, wall))
+            reps, wall = _repeat(lambda: flow.advance(dt), min_time, 100000)
+            records.append(_record("fluid_explicit_step", flow, t, reps, wall))
+    finally:
+        numba.set_num_threads(previous)
+    implicit = _flow(n_nodes, BACKWARD_EULER)
+    dt_implicit = 100 * dt
+    t0 = time.perf_counter()
+    implicit.advance(dt_implicit)
+    first = time.perf_counter() - t0
+    records.append(_record("fluid_implicit_first", implicit, 1, 1, first))
+    reps, wall = _repeat(lambda: implicit.advance(dt_implicit), min_time, 10000)
+    records.append(_record("fluid_implicit", implicit, 1, reps, wall))
+    a = implicit._last_matrix.tocsc()
+    rhs = np.random.default_rng(1).normal(size=a.shape[0])
+    t0 = time.perf_counter()
+    spla.spsolve(a, rhs)
+    records.append(_record("scipy_spsolve", implicit, 1, 1, time.perf_counter() - t0))
+    return records
+
+
+def work_precision_records() -> list[dict]:
+    """The transient step case's speed-against-error rows as benchmark records."""
+    from verification import darcy_transient_step as case
+
+    out = []
+    for name, h, dt, err, wall in case.work_precision("full"):
+        flow = case.build(h, case.SCHEMES[name]())
+        steps = int(round(case.T_END / dt))
+        rec = _record(
+            f"transient_{name.replace(' ', '_').replace('-', '_').lower()}",
+            flow,
+            1,
+            steps,
+            wall,
+            error=err,
+            h_m=h,
+            dt_s=dt,
+        )
+        out.append(rec)
+    return out
+
+
+def run(quick: bool = False, threads: list[int] | None = None) -> list[dict]:
+    """Run the benchmark; prints a table and returns the records."""
+    sizes = [10_000] if quick else [10_000, 100_000, 1_000_000]
+    if threads is None:
+        threads = sorted({1, numba.config.NUMBA_NUM_THREADS})
+    records = []
+    for n in sizes:
+        records += bench_size(n, threads, 0.2 if quick else 1.0)
+    if not quick:
+        records += work_precision_records()
+    print_table(records)
+    return records
+
+
+def print_table(records: list[dict]) -> None:
+    """Print the records and the target checks."""
+    print(
+        f"{'kernel':<24} {'n_nodes':>9} {'n_sides':>9} {'thr':>3} {'steps':>7} {'step_s':>11} "
+        f"{'sides/s':>10} {'error':>10}"
+    )
+    for r in records:
+        err = f"{r['error']:.3e}" if "error" in r else ""
+        print(
+            f"{r['kernel']:<24} {r['n_nodes']:>9d} {r['n_sides']:>9d} {r['threads']:>3d} "
+            f"{r['steps']:>7d} {r['step_s']:>11.3e} {r['sides_per_s']:>10.3e} {err:>10}"
+        )
+
+    def find(kernel, n, t=None):
+        for r in records:
+            if (
+                r["kernel"] == kernel
+                and abs(r["n_nodes"] - n) < 0.1 * n
+                and (t is None or r["threads"] == t)
+            ):
+                return r
+        return None
+
+    checks = [
+        ("explicit step at 1e4 < 1 ms", find("fluid_explicit_step", 1e4, 1), "step_s", 1e-3, "<"),
+        ("implicit reused step at 1e4 < 10 ms", find("fluid_implicit", 1e4), "step_s", 1e-2, "<"),
+        (
+            "operator at 1e6, 2 threads > 5e7 sides/s",
+            find("fluid_operator", 1e6, 2),
+            "sides_per_s",
+            5e7,
+            ">",
+        ),
+    ]
+    for label, rec, key, target, sense in checks:
+        if rec is None:
+            print(f"target {label}: not measured")
+            continue
+        ok = rec[key] < target if sense == "<" else rec[key] > target
+        print(f"target {label}: {rec[key]:.3e} {'PASS' if ok else 'MISS'}")
+
+
+if __name__ == "__main__":
+    import sys
+
+    run(quick="--quick" in sys.argv)
