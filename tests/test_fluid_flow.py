@@ -344,3 +344,60 @@ def test_pore_volume_is_one_third_area_times_porosity(mesh):
     v = pore_volume(mesh, 0.25, thickness=2.0)
     np.testing.assert_allclose(v, 0.5 * mesh.nodal_areas, rtol=1e-14)
     assert v.sum() == pytest.approx(0.5 * mesh.triangle_areas.sum(), rel=1e-13)
+
+
+def test_per_node_pressure_values_and_spectral_step(mesh):
+    left, right = _left_right(mesh)
+    nodes = np.concatenate([right, left])  # any order: values follow their nodes
+    values = np.concatenate([np.full(right.size, -2.0), np.full(left.size, 5.0)])
+    op = flow_operator(mesh, side_mobility=1.0)
+    p = steady_pressure(op, [PressureBC(nodes, values)])
+    np.testing.assert_allclose(p[left], 5.0)
+    np.testing.assert_allclose(p[right], -2.0)
+    with pytest.raises(ValueError, match="repeat"):
+        PressureBC([1, 1], [0.0, 1.0])
+    flow = _flow(mesh, inflow_bcs=())
+    gersh, spec = flow.stable_time_step(), flow.stable_time_step("spectral")
+    f = flow.free_nodes
+    k = flow.operator.matrix().toarray()[np.ix_(f, f)]
+    s = 1.0 / np.sqrt(flow.pore_volume[f] / WATER.bulk_modulus)
+    exact = 2.0 / np.linalg.eigvalsh(s[:, None] * k * s[None, :]).max()
+    assert gersh <= exact * (1 + 1e-12)
+    assert spec == pytest.approx(exact, rel=1e-8)
+    with pytest.raises(ValueError, match="method"):
+        flow.stable_time_step("power")
+
+
+def test_serial_and_parallel_kernels_agree_bitwise():
+    import numba
+
+    from fluid import _kernels
+
+    big = delaunay_mesh(triangular_lattice(150, 150, 0.05))
+    assert big.n_nodes >= _kernels.PARALLEL_MIN_NODES
+    flow = DarcyFlow(
+        big,
+        WATER,
+        permeability=1e-12,
+        porosity=0.2,
+        pressure=np.random.default_rng(2).normal(size=big.n_nodes),
+    )
+    dt = 0.5 * flow.stable_time_step()
+    threads = numba.get_num_threads()
+    results = []
+    try:
+        for t in (1, numba.config.NUMBA_NUM_THREADS):
+            numba.set_num_threads(t)
+            f = DarcyFlow(
+                big,
+                WATER,
+                permeability=1e-12,
+                porosity=0.2,
+                pressure=flow.pressure.copy(),
+                scheme=Explicit(subcycle=False),
+            )
+            f.advance(dt)
+            results.append(f.pressure.copy())
+    finally:
+        numba.set_num_threads(threads)
+    np.testing.assert_array_equal(results[0], results[1])
