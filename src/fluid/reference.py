@@ -271,5 +271,5 @@ def rt0_steady(
     rhs = np.concatenate([f, np.zeros(p0.N)])
     sol = solve(system, rhs)
     u, p = sol[:n_u], sol[n_u:]
-    flux = rt.interpolate(u).value.mean(axis=-1).T  # (n_triangles, 2)
+    flux = np.asarray(rt.interpolate(u)).mean(axis=-1).T  # (n_triangles, 2)
     return p, flux
