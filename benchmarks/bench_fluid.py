@@ -92,7 +92,7 @@ def bench_size(n_nodes: int, threads: list[int], min_time: float) -> list[dict]:
     d_in = np.empty_like(p)
     storage = flow.pore_volume / WATER.bulk_modulus
     q = np.zeros_like(p)
-    state = flow._state
+    state = flow.node_roles
     dt = 0.9 * flow.stable_time_step()
     previous = numba.get_num_threads()
     try:
@@ -141,7 +141,7 @@ def bench_size(n_nodes: int, threads: list[int], min_time: float) -> list[dict]:
     records.append(_record("fluid_implicit_first", implicit, 1, 1, first))
     reps, wall = _repeat(lambda: implicit.advance(dt_implicit), min_time, 10000)
     records.append(_record("fluid_implicit", implicit, 1, reps, wall))
-    a = implicit._last_matrix.tocsc()
+    a = implicit.system_matrix(dt_implicit).tocsc()
     rhs = np.random.default_rng(1).normal(size=a.shape[0])
     t0 = time.perf_counter()
     spla.spsolve(a, rhs)

@@ -401,3 +401,31 @@ def test_serial_and_parallel_kernels_agree_bitwise():
     finally:
         numba.set_num_threads(threads)
     np.testing.assert_array_equal(results[0], results[1])
+
+
+def test_diagonal_gas_step_solves_its_node_equation(mesh):
+    flow = _flow(mesh, fluid=GAS, scheme=Diagonal(), inflow_bcs=())
+    p0 = flow.pressure.copy()
+    dt = 5.0 * flow.stable_time_step()
+    flow.advance(dt)
+    p1 = flow.pressure
+    r0, r1 = GAS.relative_density(p0), GAS.relative_density(p1)
+    c = flow.operator.side_conductance
+    i, j = mesh.sides[:, 0], mesh.sides[:, 1]
+    # node a: V (r(p_a') - r_a) + dt sum_b (r(p_a') + r_b)/2 C (p_a' - p_b) = 0, neighbours old
+    res = flow.pore_volume * (r1 - r0)
+    np.add.at(res, i, dt * 0.5 * (r1[i] + r0[j]) * c * (p1[i] - p0[j]))
+    np.add.at(res, j, dt * 0.5 * (r1[j] + r0[i]) * c * (p1[j] - p0[i]))
+    f = flow.free_nodes
+    scale = flow.pore_volume[f] * r1[f]
+    assert np.max(np.abs(res[f]) / scale) < 1e-12
+
+
+def test_system_matrix_is_the_factorised_one(mesh):
+    flow = _flow(mesh, scheme=BACKWARD_EULER, inflow_bcs=())
+    a = flow.system_matrix(2.0).toarray()
+    f = flow.free_nodes
+    k = flow.operator.matrix().toarray()[np.ix_(f, f)]
+    s = flow.pore_volume[f] / WATER.bulk_modulus
+    np.testing.assert_allclose(a, np.diag(s / 2.0) + k, rtol=1e-13, atol=1e-30)
+    assert set(np.unique(flow.node_roles)) <= {0, 1, 2}

@@ -202,6 +202,10 @@ class DarcyFlow:
         self._lu_key = None
         self._factorizations = 0
         self._pattern = None
+        self._last_matrix = None
+        self._lu_matrix = None
+        self._spectral_key = None
+        self._spectral_value = math.inf
         self._initial = self._content()
         self._inflow = 0.0
         self._outflow = 0.0
@@ -220,6 +224,28 @@ class DarcyFlow:
         v = self._volume.view()
         v.flags.writeable = False
         return v
+
+    @property
+    def node_roles(self) -> np.ndarray:
+        """Per node: 0 inactive (in no triangle), 1 free, 2 prescribed pressure (int8 copy)."""
+        return self._state.copy()
+
+    def system_matrix(self, dt: float, theta: float = 1.0) -> sp.csr_matrix:
+        """The liquid's implicit matrix ``S/dt + theta K_ff`` on the free nodes [m^3/(Pa s)].
+
+        ``S = V / B`` [m^3/Pa]; rows and columns follow `free_nodes`. This is the matrix that
+        `Theta` factorises (for comparisons with other solvers).
+        """
+        if self._eos[0] != _kernels.LIQUID:
+            raise ValueError("system_matrix is defined for a Liquid (a gas needs its Jacobian)")
+        if not (np.isfinite(dt) and dt > 0):
+            raise ValueError(f"dt must be a finite number > 0 [s], got {dt!r}")
+        if not (0.5 <= theta <= 1.0):
+            raise ValueError(f"theta must be in [0.5, 1], got {theta!r}")
+        data = self._matrix_data(theta, dt, self._storage_liquid()[self._free])
+        pat = self._pattern
+        nf = pat["nf"]
+        return sp.csr_matrix((data, pat["ff_indices"], pat["ff_indptr"]), shape=(nf, nf))
 
     @property
     def free_nodes(self) -> np.ndarray:
@@ -301,7 +327,7 @@ class DarcyFlow:
     def _spectral_step(self) -> float:
         kind = self._eos[0]
         key = ("spectral", self._version)
-        if kind == _kernels.LIQUID and getattr(self, "_spectral_key", None) == key:
+        if kind == _kernels.LIQUID and self._spectral_key == key:
             return self._spectral_value
         f = self._free
         if f.size == 0:
