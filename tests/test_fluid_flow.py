@@ -429,3 +429,22 @@ def test_system_matrix_is_the_factorised_one(mesh):
     s = flow.pore_volume[f] / WATER.bulk_modulus
     np.testing.assert_allclose(a, np.diag(s / 2.0) + k, rtol=1e-13, atol=1e-30)
     assert set(np.unique(flow.node_roles)) <= {0, 1, 2}
+
+
+def test_factorisation_survives_a_small_pore_volume_change(mesh):
+    flow = _flow(mesh, scheme=BACKWARD_EULER)
+    flow.advance(1.0)
+    rng = np.random.default_rng(8)
+    v = flow.pore_volume * (1 + 1e-3 * rng.uniform(-1, 1, mesh.n_nodes))
+    flow.set_pore_volume(v)
+    twin = _flow(
+        mesh, scheme=BACKWARD_EULER, pore_volume=v, porosity=None, pressure=flow.pressure.copy()
+    )
+    flow.advance(1.0)
+    twin.advance(1.0)
+    assert flow.factorizations == 1
+    np.testing.assert_allclose(flow.pressure, twin.pressure, rtol=1e-12, atol=1e-6)
+    assert flow.balance().relative_error <= 1e-10
+    flow.set_pore_volume(flow.pore_volume * 1.5)  # too far: a new factorisation
+    flow.advance(1.0)
+    assert flow.factorizations == 2

@@ -197,7 +197,10 @@ class DarcyFlow:
         self._apply_pressure_bcs(self.time)
         self.fluid.check_pressure("pressure", self._pressure[state > 0])
         self._eos = fluid._eos
-        self._version = 0
+        self._version = 0  # any change of permeability or pore volume
+        self._permeability_version = 0
+        self._lu_storage = None
+        self._refinements = 0
         self._lu = None
         self._lu_key = None
         self._factorizations = 0
@@ -265,12 +268,16 @@ class DarcyFlow:
         """Replace the permeability [m^2] (e.g. broken bonds); invalidates the factorisation."""
         self.operator = self._build_operator(permeability, triangle_permeability)
         self._version += 1
+        self._permeability_version += 1
 
     def set_pore_volume(self, pore_volume) -> None:
         """Change the nodal pore volume [m^3] at fixed fluid mass (undrained response).
 
         The coupling's volume-change source: each free node keeps its mass ``rho V`` and its
-        pressure follows from ``rho' = rho V / V'`` (``dp = -B dV / V`` to first order).
+        pressure follows from ``rho' = rho V / V'`` (``dp = -B dV / V`` to first order). The
+        implicit liquid scheme keeps its factorisation: the changed storage is taken up by
+        iterative refinement preconditioned with it (refactorised only if a node's storage
+        changed by more than 10 % or the refinement stalls).
         """
         vol = self._check_volume(pore_volume)
         kind, bulk, pref, gamma = self._eos
@@ -548,17 +555,7 @@ class DarcyFlow:
                 - theta * self.operator.outflow(p_d)[f]
             )
             rhs += q_bar[f]
-            key = ("liquid", h, theta, self._version)
-            if self._lu_key != key:
-                data = self._matrix_data(theta, h, storage)
-                self._lu = self._factorize(data)
-                self._lu_matrix = self._last_matrix
-                self._lu_key = key
-            x = self._lu.solve(rhs)
-            # the balance closes to the residual of the solve: refine once when it is large
-            residual = rhs - self._lu_matrix @ x
-            if np.max(np.abs(residual)) > 1e-13 * np.max(np.abs(rhs)):
-                x += self._lu.solve(residual)
+            x = self._solve_liquid(h, theta, storage, rhs)
             p_new[f] = x
             q_new = self.operator.outflow(p_new)
             d_in = -h * (theta * np.sum(q_new[f]) + (1 - theta) * np.sum(q_old[f]))
@@ -567,6 +564,34 @@ class DarcyFlow:
             return self._theta_gas_substep(h, t1, 0)
         self._finish_substep(t1, p_new, d_in, h * float(np.sum(q_bar)), apply_bcs=False)
         return iterations
+
+    def _solve_liquid(self, h, theta, storage, rhs):
+        """Solve ``(S/h + theta K_ff) x = rhs`` reusing the factorisation where it can."""
+        key = ("liquid", h, theta, self._permeability_version)
+        fresh = self._lu_key != key or np.max(np.abs(storage / self._lu_storage - 1)) > 0.1
+        if fresh:
+            self._lu = self._factorize(self._matrix_data(theta, h, storage))
+            self._lu_matrix = self._last_matrix
+            self._lu_key = key
+            self._lu_storage = storage.copy()
+        shift = (storage - self._lu_storage) / h  # zero unless the pore volume changed
+        x = self._lu.solve(rhs)
+        target = 1e-13 * np.max(np.abs(rhs))
+        previous = np.inf
+        for _ in range(30):
+            residual = rhs - self._lu_matrix @ x - shift * x
+            norm = np.max(np.abs(residual))
+            if norm <= target:
+                return x
+            if norm > 0.5 * previous:  # stalled at the round-off floor of this system
+                break
+            previous = norm
+            self._refinements += 1
+            x = x + self._lu.solve(residual)
+        if fresh or np.max(np.abs(shift * x)) <= 1e-3 * np.max(np.abs(rhs)):
+            return x
+        self._lu_key = None  # the old factorisation is too far off: start afresh
+        return self._solve_liquid(h, theta, storage, rhs)
 
     def _theta_gas_substep(self, h: float, t1: float, depth: int) -> int:
         """Theta step of the gas; a Newton failure splits the substep in two (at most 12 deep)."""
