@@ -1,0 +1,787 @@
+"""Block caving: loose macro-particles discharged through a trapdoor (issue 4 section 4).
+
+The scene of the seed's "Granular flow" section (DESIGN 1.8). A box (two side walls and a bottom
+made of three segments) is filled with loose, randomly shaped macro-particles; the middle
+bottom segment is a trapdoor that vanishes at ``t0`` (``solid.Wall(remove_at=t0)``).
+
+Construction (`build_scene`):
+
+1. A dense random polydisperse packing of elemental disks (`geometry.random_packing`) fills
+   the box; its touching pairs are the candidate bonds (`geometry.find_bonds` with
+   `geometry.RECOMMENDED_BOND_GAP`).
+2. Macro-particles are grown over that bond graph from random seeds (`geometry.grow_grains`).
+   They tessellate the box, so they are interlocked, not loose.
+3. Loosening: along every interface between two grains one side (chosen at random per pair of
+   grains) loses its boundary disks, which leaves a gap of about one disk diameter between
+   neighbouring grains. Grains then are the connected components of the remaining intra-grain
+   bonds; components smaller than ``min_grain_particles`` disks are dropped.
+4. Only intra-grain bonds are kept (strong, breakable: tensile strength and cohesion
+   ``bond_strength`` [N]); there are no inter-grain bonds: grains interact by the frictional
+   contact law (`solid.ContactLaw`) only.
+
+Run (`run_case`): gravity on; a settling phase with the door closed and local non-viscous
+damping ``settle_damping`` (the only place where local damping is used), then at ``t0`` the door
+opens and damping is switched off (from then on only the contact and bond viscosities
+dissipate). Disks whose whole intact-bond fragment has fallen more than ``removal_depth`` grain
+diameters below the bottom are removed from the model (a draw-point collector; their mass stays
+counted as discharged), so free fall never sets the Verlet-list rebuild rate.
+
+Measured quantities every ``sample_interval``: discharged mass (removed mass plus the mass of
+disks whose centre has been more than half a mean grain diameter below the bottom plane
+``y = 0``: grains hanging in the opening do not count, and a disk once out stays counted),
+broken (separated) and yielded bonds, split into those that broke inside the box (bond
+midpoint above ``y = 0``) and below, kinetic energy of the disks in the box. Case 1
+(``density_factor = 1``) is expected to arch: the discharge curve reaches a plateau and
+`arch_geometry` measures span and height of the arch from the lowest disks above the opening.
+Case 2 (``density_factor = 10``, same bond strength) is expected to break asperities and
+grains and keep flowing.
+
+Units SI throughout: lengths [m], masses [kg] (per the out-of-plane ``thickness``), times [s].
+"""
+
+from __future__ import annotations
+
+import math
+import time as _time
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import connected_components
+
+import geometry
+import solid
+
+GRAVITY = 9.81  # [m/s^2]
+
+
+@dataclass(frozen=True)
+class BlockCavingConfig:
+    """Parameters of the block-caving scene (defaults: the documented run, docs/block_caving.md).
+
+    Parameters
+    ----------
+    n_particles : int
+        Target number of elemental disks in the box after loosening (5,000 to 20,000 for the
+        seed's scene; any count >= 200 works). The box is sized for it; the actual count comes
+        out within a few per cent.
+    radius_min, radius_max : float
+        Range of the elemental disk radii [m] (uniform, ratio <= 3).
+    aspect : float
+        Height / width of the filled box [-].
+    particles_per_grain : float
+        Mean number of packing disks per grain before loosening [-].
+    convexity : float
+        `geometry.grow_grains` convexity in [0, 1] (0: rough Eden grains, 1: compact Voronoi).
+    min_grain_particles : int
+        Grains (after loosening) with fewer disks are dropped [-].
+    door_width : float
+        Trapdoor width in mean grain diameters [-] (grain diameter: that of the disk of equal
+        area, measured after loosening).
+    density : float
+        Elemental solid density of case 1 [kg/m^3]; case 2 multiplies it by ``density_factor``.
+    thickness : float
+        Out-of-plane thickness [m].
+    contact_stiffness : float
+        Normal stiffness ``kn`` [N/m] of contacts, walls and bonds.
+    shear_ratio : float
+        ``ks / kn`` of contacts and bonds [-].
+    friction_angle : float
+        Contact, wall and yielded-bond friction angle [deg].
+    restitution : float
+        Normal restitution coefficient of the contact law (the dashpot is scaled with the mass,
+        so both cases have the same restitution) [-].
+    bond_damping_ratio : float
+        Bond viscosity as a fraction of critical damping of a typical pair [-].
+    bond_strength : float
+        Tensile strength and cohesion of intra-grain bonds [N] (the same in both cases).
+    settle_time : float
+        Door-opening time ``t0`` [s]: length of the damped settling phase.
+    settle_damping : float
+        Local non-viscous damping during settling only, in [0, 1).
+    flow_time : float
+        Longest simulated time after the door opens [s].
+    stop_on_plateau : float
+        Stop a case once the discharged mass has been constant (within ``plateau_tolerance``)
+        for this long [s] and the disks in the box are at rest; ``inf``: never stop early.
+    plateau_tolerance : float
+        Discharged-mass change, as a fraction of the mean grain mass, that still counts as a
+        plateau [-].
+    sample_interval : float
+        Time between recorded samples [s].
+    snapshot_interval : float
+        Time between stored position snapshots after the door opens [s].
+    removal_depth : float
+        A fragment is removed once all its disks are this many mean grain diameters below the
+        bottom plane [-].
+    skin : float
+        Verlet skin in units of ``radius_min`` [-].
+    seed : int
+        Seed of the packing, grains and loosening (the same seed gives the same scene).
+    """
+
+    n_particles: int = 8000
+    radius_min: float = 5e-3
+    radius_max: float = 7.5e-3
+    aspect: float = 1.2
+    particles_per_grain: float = 40.0
+    convexity: float = 0.3
+    min_grain_particles: int = 6
+    door_width: float = 5.0
+    density: float = 2600.0
+    thickness: float = 1e-2
+    contact_stiffness: float = 2e5
+    shear_ratio: float = 0.5
+    friction_angle: float = 30.0
+    restitution: float = 0.3
+    bond_damping_ratio: float = 0.1
+    bond_strength: float = 40.0
+    settle_time: float = 0.4
+    settle_damping: float = 0.7
+    flow_time: float = 2.0
+    stop_on_plateau: float = 0.4
+    plateau_tolerance: float = 0.5
+    sample_interval: float = 5e-3
+    snapshot_interval: float = 0.1
+    removal_depth: float = 1.0
+    skin: float = 0.5
+    seed: int = 1
+
+    def __post_init__(self):
+        if int(self.n_particles) != self.n_particles or self.n_particles < 200:
+            raise ValueError(f"n_particles must be an integer >= 200, got {self.n_particles!r}")
+        for name in (
+            "radius_min",
+            "radius_max",
+            "aspect",
+            "particles_per_grain",
+            "door_width",
+            "density",
+            "thickness",
+            "contact_stiffness",
+            "bond_strength",
+            "sample_interval",
+            "snapshot_interval",
+            "removal_depth",
+            "skin",
+            "flow_time",
+            "settle_time",
+        ):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v > 0):
+                raise ValueError(f"{name} must be a finite number > 0, got {v!r}")
+        if not 0.0 <= self.settle_damping < 1.0:
+            raise ValueError(f"settle_damping must be in [0, 1), got {self.settle_damping!r}")
+        if not 0.0 < self.restitution <= 1.0:
+            raise ValueError(f"restitution must be in (0, 1], got {self.restitution!r}")
+
+
+@dataclass
+class Scene:
+    """The initial state: loose grains of elemental disks in a box, and the box geometry.
+
+    Attributes
+    ----------
+    config : BlockCavingConfig
+    positions : ndarray (n, 2)
+        Disk centres [m], Morton-ordered; the box is ``[0, width] x [0, height]``.
+    radii : ndarray (n,)
+        Disk radii [m].
+    grain : ndarray (n,)
+        Grain index of every disk, ``0 .. n_grains - 1``.
+    pairs : ndarray (n_bonds, 2)
+        Intra-grain bonded pairs.
+    width, height : float
+        Inner width of the box and height of the filled region [m].
+    wall_height : float
+        Height of the side walls [m].
+    door : (float, float)
+        x range of the trapdoor [m].
+    grain_diameter : float
+        Mean equivalent diameter of the grains [m] (disk of the same area as the grain's disks).
+    removed_fraction : float
+        Fraction of the packing's disks removed by the loosening and the small-grain filter.
+    """
+
+    config: BlockCavingConfig
+    positions: np.ndarray
+    radii: np.ndarray
+    grain: np.ndarray
+    pairs: np.ndarray
+    width: float
+    height: float
+    wall_height: float
+    door: tuple[float, float]
+    grain_diameter: float
+    removed_fraction: float
+
+    @property
+    def n(self) -> int:
+        """Number of elemental disks."""
+        return self.positions.shape[0]
+
+    @property
+    def n_grains(self) -> int:
+        """Number of grains."""
+        return int(self.grain.max()) + 1 if self.grain.size else 0
+
+    def walls(self, t_open: float) -> list[solid.Wall]:
+        """Side walls, the two fixed bottom segments and the trapdoor (removed at ``t_open``)."""
+        w, h = self.width, self.wall_height
+        x0, x1 = self.door
+        return [
+            solid.Wall((0.0, 0.0), (0.0, h)),
+            solid.Wall((w, 0.0), (w, h)),
+            solid.Wall((0.0, 0.0), (x0, 0.0)),
+            solid.Wall((x1, 0.0), (w, 0.0)),
+            solid.Wall((x0, 0.0), (x1, 0.0), remove_at=float(t_open)),
+        ]
+
+
+def _components(n: int, i: np.ndarray, j: np.ndarray) -> np.ndarray:
+    """Connected-component label of each of ``n`` nodes of the graph with edges ``(i, j)``."""
+    graph = coo_matrix((np.ones(i.size, dtype=np.int8), (i, j)), shape=(n, n))
+    return connected_components(graph, directed=False)[1]
+
+
+def build_scene(config: BlockCavingConfig | None = None) -> Scene:
+    """Build the box of loose macro-particles (steps 1-4 of the module docstring).
+
+    Parameters
+    ----------
+    config : BlockCavingConfig, optional
+        Scene parameters (default `BlockCavingConfig()`).
+
+    Returns
+    -------
+    Scene
+    """
+    cfg = config or BlockCavingConfig()
+    rng = np.random.default_rng(cfg.seed)
+    mean_sq = (cfg.radius_min**2 + cfg.radius_min * cfg.radius_max + cfg.radius_max**2) / 3.0
+    keep_guess = 0.705  # fraction of disks that survive the loosening (measured: 0.70-0.71)
+    area = cfg.n_particles / keep_guess * np.pi * mean_sq / 0.84
+    width = math.sqrt(area / cfg.aspect)
+    height = cfg.aspect * width
+    pk = geometry.random_packing(width, height, cfg.radius_min, cfg.radius_max, seed=cfg.seed)
+    pairs = geometry.find_bonds(pk, geometry.RECOMMENDED_BOND_GAP).astype(np.int64)
+    n_seeds = max(1, int(round(pk.n / cfg.particles_per_grain)))
+    grain0 = geometry.grow_grains(pk, pairs, n_seeds, seed=cfg.seed, convexity=cfg.convexity)
+
+    # loosening: per pair of touching grains, one side (random) loses its interface disks
+    gi, gj = grain0[pairs[:, 0]], grain0[pairs[:, 1]]
+    inter = gi != gj
+    lo, hi = np.minimum(gi, gj)[inter], np.maximum(gi, gj)[inter]
+    n_g = int(grain0.max()) + 1
+    keys, inverse = np.unique(lo * n_g + hi, return_inverse=True)
+    side_hi = rng.random(keys.size) < 0.5  # True: the higher grain id loses its disks
+    a, b = pairs[inter, 0], pairs[inter, 1]
+    a_is_hi = grain0[a] > grain0[b]
+    loser = np.where(side_hi[inverse] == a_is_hi, a, b)
+    keep = np.ones(pk.n, dtype=bool)
+    keep[loser] = False
+
+    # grains: components of the intra-grain bonds among the kept disks; drop small ones
+    intra = (~inter) & keep[pairs[:, 0]] & keep[pairs[:, 1]]
+    comp = _components(pk.n, pairs[intra, 0], pairs[intra, 1])
+    comp = np.where(keep, comp, -1)
+    labels, counts = np.unique(comp[keep], return_counts=True)
+    big = labels[counts >= cfg.min_grain_particles]
+    keep &= np.isin(comp, big)
+    old = np.flatnonzero(keep)  # monotone: Morton order of the packing is kept
+    new_of_old = np.full(pk.n, -1, dtype=np.int64)
+    new_of_old[old] = np.arange(old.size)
+    grain = np.unique(comp[old], return_inverse=True)[1].astype(np.int64)
+    intra &= keep[pairs[:, 0]] & keep[pairs[:, 1]]
+    kept_pairs = new_of_old[pairs[intra]]
+    radii = pk.radii[old]
+    grain_area = np.bincount(grain, weights=np.pi * radii**2)
+    grain_diameter = float(np.mean(np.sqrt(4.0 * grain_area / np.pi)))
+    door_w = min(cfg.door_width * grain_diameter, 0.9 * width)
+    return Scene(
+        config=cfg,
+        positions=pk.positions[old].copy(),
+        radii=radii.copy(),
+        grain=grain,
+        pairs=kept_pairs,
+        width=float(width),
+        height=float(height),
+        wall_height=float(1.3 * height),
+        door=(0.5 * (width - door_w), 0.5 * (width + door_w)),
+        grain_diameter=grain_diameter,
+        removed_fraction=float(1.0 - old.size / pk.n),
+    )
+
+
+@dataclass
+class Snapshot:
+    """Positions of the disks present at ``time`` [s], with their grain and radius."""
+
+    time: float
+    positions: np.ndarray
+    radii: np.ndarray
+    grain: np.ndarray
+
+
+@dataclass
+class CaseResult:
+    """Time series and key figures of one case (see `run_case`). Masses [kg], times [s]."""
+
+    label: str
+    density: float
+    t_open: float
+    time_step: float
+    box_mass: float
+    n_bonds: int
+    times: np.ndarray
+    discharged_mass: np.ndarray
+    broken_bonds: np.ndarray
+    broken_in_box: np.ndarray
+    broken_tensile: np.ndarray
+    broken_shear: np.ndarray
+    yielded_bonds: np.ndarray
+    kinetic_in_box: np.ndarray
+    present_mass: np.ndarray
+    removed_mass: np.ndarray
+    outside_before_open: int
+    snapshots: dict = field(default_factory=dict)
+    steps: int = 0
+    contact_rebuilds: int = 0
+    wall_s: float = 0.0
+    settled_kinetic: float = 0.0
+    potential_scale: float = 0.0
+    n_removals: int = 0
+    grain_mass: float = 0.0
+
+    # --- key figures ------------------------------------------------------------------------
+    def after_open(self) -> np.ndarray:
+        """Mask of the samples at or after the door opening."""
+        return self.times >= self.t_open - 1e-12
+
+    def plateau(self, tolerance: float | None = None, window: float = 0.3):
+        """``(plateau_mass, time_to_arch)`` if the discharge curve ends on a plateau, else None.
+
+        The plateau mass is the final discharged mass; the time to arch is the time after the
+        opening from which the discharged mass stays within ``tolerance`` mean grain masses
+        (default 0.5) of it. A plateau needs at least ``window`` seconds of it.
+        """
+        tol = (0.5 if tolerance is None else tolerance) * self.grain_mass
+        m = self.discharged_mass
+        t = self.times
+        final = float(m[-1])
+        off = np.flatnonzero(np.abs(m - final) > tol)
+        start = t[off[-1] + 1] if off.size and off[-1] + 1 < t.size else t[0]
+        start = max(start, self.t_open)
+        if t[-1] - start < window or final <= tol:
+            return None
+        return final, float(start - self.t_open)
+
+    def flow_rate(self, lo: float = 0.2, hi: float = 0.8) -> float:
+        """Mean discharge rate [kg/s].
+
+        Least-squares slope of the discharged mass against time over the samples between
+        ``lo`` and ``hi`` of the final discharged mass.
+        """
+        m = self.discharged_mass
+        final = float(m[-1])
+        sel = self.after_open() & (m >= lo * final) & (m <= hi * final)
+        if sel.sum() < 3:
+            return float("nan")
+        return float(np.polyfit(self.times[sel], m[sel], 1)[0])
+
+
+def _material(cfg: BlockCavingConfig, density: float, radii: np.ndarray):
+    """Contact law and bond class for elemental density ``density`` [kg/m^3]."""
+    r = float(np.mean(radii))
+    m_pair = 0.5 * density * np.pi * r * r * cfg.thickness  # reduced mass of a typical pair
+    kn = cfg.contact_stiffness
+    ks = cfg.shear_ratio * kn
+    law = solid.ContactLaw.with_restitution(kn, ks, cfg.friction_angle, cfg.restitution, m_pair)
+    bond = solid.BondClass.with_damping_ratio(
+        kn,
+        ks,
+        0.0,
+        cfg.bond_damping_ratio,
+        m_pair,
+        tensile_strength=cfg.bond_strength,
+        cohesion=cfg.bond_strength,
+        friction_angle=cfg.friction_angle,
+    )
+    return law, bond
+
+
+def make_model(scene: Scene, density_factor: float = 1.0) -> solid.LatticeModel:
+    """The scene as a `solid.LatticeModel` at rest, door closed until ``settle_time``.
+
+    Parameters
+    ----------
+    scene : Scene
+    density_factor : float
+        Elemental density relative to ``config.density`` (case 2: 10), same bond strength.
+    """
+    cfg = scene.config
+    density = cfg.density * density_factor
+    law, bond = _material(cfg, density, scene.radii)
+    pk = geometry.Packing(scene.positions, scene.radii)
+    particles = solid.Particles.from_packing(pk, density, cfg.thickness)
+    bonds = solid.Bonds.from_pairs(scene.pairs)
+    return solid.LatticeModel(
+        particles,
+        bonds,
+        solid.BondClassTable.from_classes([bond]),
+        rotation=True,
+        viscosity=True,
+        gravity=(0.0, -GRAVITY),
+        local_damping=cfg.settle_damping,
+        contact_law=law,
+        walls=scene.walls(cfg.settle_time),
+        skin=cfg.skin * cfg.radius_min,
+        parallel=scene.n >= 4096,
+    )
+
+
+def remove_particles(model: solid.LatticeModel, keep: np.ndarray) -> solid.LatticeModel:
+    """A copy of ``model`` holding only the particles ``keep`` (bool mask), same time and step.
+
+    Bonds with both ends kept keep their state and forces; the others are dropped (callers
+    remove whole intact-bond fragments, so only separated bonds are cut). Contact shear and
+    rolling history of the kept pairs is carried over (through ``model.contacts`` and
+    ``invalidate()``), and so is the disk-wall shear history. The step is kept unless the
+    smaller model's limit is lower.
+
+    Notes
+    -----
+    ``solid`` has no public way to remove particles; the disk-wall shear history lives in the
+    private ``LatticeModel._wall_fs`` (n, n_walls) and is copied from there when present.
+    """
+    keep = np.asarray(keep, dtype=bool)
+    p, b = model.particles, model.bonds
+    new_of_old = np.full(p.n, -1, dtype=np.int64)
+    new_of_old[keep] = np.arange(int(keep.sum()))
+    particles = p.permuted(np.flatnonzero(keep))
+    kb = keep[b.i] & keep[b.j]
+    bonds = solid.Bonds(
+        i=new_of_old[b.i[kb]].astype(np.int32),
+        j=new_of_old[b.j[kb]].astype(np.int32),
+        bond_class=b.bond_class[kb].copy(),
+        force=b.force[kb].copy(),
+        moment=b.moment[kb].copy(),
+        state=b.state[kb].copy(),
+        mode=b.mode[kb].copy(),
+        time_yield=b.time_yield[kb].copy(),
+        time_separation=b.time_separation[kb].copy(),
+    )
+    try:
+        new = solid.LatticeModel(
+            particles,
+            bonds,
+            model.classes,
+            rotation=model.rotation,
+            viscosity=model.viscosity,
+            gravity=model.gravity,
+            local_damping=model.local_damping,
+            time_step=model.time_step,
+            contact_law=model.contact_law,
+            walls=model.walls,
+            wall_law=model.wall_law,
+            skin=model.skin,
+            parallel=model.parallel,
+            time=model.time,
+            step_count=model.step_count,
+            check_interval=model.check_interval,
+        )
+    except solid.UnstableTimeStep:
+        new = solid.LatticeModel(
+            particles,
+            bonds,
+            model.classes,
+            rotation=model.rotation,
+            viscosity=model.viscosity,
+            gravity=model.gravity,
+            local_damping=model.local_damping,
+            contact_law=model.contact_law,
+            walls=model.walls,
+            wall_law=model.wall_law,
+            skin=model.skin,
+            parallel=model.parallel,
+            time=model.time,
+            step_count=model.step_count,
+            check_interval=model.check_interval,
+        )
+    c = model.contacts
+    if c.n:
+        kc = keep[c.i] & keep[c.j]
+        ci = new_of_old[c.i[kc]].astype(np.int32)
+        cj = new_of_old[c.j[kc]].astype(np.int32)
+        prev = solid.ContactState(
+            i=ci,
+            j=cj,
+            bond=np.full(ci.size, -1, np.int64),
+            shear_force=c.shear_force[kc].copy(),
+            rolling_moment=c.rolling_moment[kc].copy(),
+            out=np.zeros((ci.size, 4)),
+            offsets=np.zeros(particles.n + 1, np.int64),
+            entries=np.zeros(0, np.int32),
+            reference_position=particles.position.copy(),
+            energy_blocks=np.zeros((1, 1)),
+        )
+        new.contacts = prev  # used as the history source of the rebuild in invalidate/prime
+    old_fs = getattr(model, "_wall_fs", None)
+    if old_fs is not None and old_fs.shape[0] == p.n and hasattr(new, "_wall_fs"):
+        new._wall_fs[:] = old_fs[keep]
+    new.contact_rebuilds = getattr(model, "contact_rebuilds", 0)
+    new.invalidate()
+    return new
+
+
+def _removable(model, grain_diameter: float, depth: float) -> np.ndarray:
+    """Mask of disks whose whole intact-bond fragment lies ``depth`` grain diameters below 0."""
+    p, b = model.particles, model.bonds
+    below = p.position[:, 1] < -depth * grain_diameter
+    if not below.any():
+        return below
+    alive = b.state != solid.SEPARATED
+    comp = _components(p.n, b.i[alive], b.j[alive])
+    n_comp = int(comp.max()) + 1
+    all_below = np.bincount(comp, weights=(~below).astype(float), minlength=n_comp) == 0
+    return all_below[comp]
+
+
+def run_case(
+    scene: Scene,
+    density_factor: float = 1.0,
+    label: str = "",
+    stop_on_plateau: float | None = None,
+    progress=None,
+) -> CaseResult:
+    """Settle with the door closed, open it at ``settle_time`` and record the discharge.
+
+    Parameters
+    ----------
+    scene : Scene
+    density_factor : float
+        Elemental density over ``config.density`` (1: case 1, 10: case 2).
+    label : str
+        Name of the case in the result.
+    stop_on_plateau : float, optional
+        Override of ``config.stop_on_plateau`` [s] (``inf``: run the full ``flow_time``).
+    progress : callable, optional
+        Called as ``progress(result_so_far_dict)`` at every snapshot (for printing).
+
+    Returns
+    -------
+    CaseResult
+    """
+    cfg = scene.config
+    stop_after = cfg.stop_on_plateau if stop_on_plateau is None else stop_on_plateau
+    model = make_model(scene, density_factor)
+    t_open = cfg.settle_time
+    dt = model.time_step
+    grain = scene.grain.copy()
+    box_mass = float(model.particles.mass.sum())
+    removed_mass = 0.0
+    removed_broken = np.zeros(4)  # total, in box, tensile, shear of removed separated bonds
+    broken_box_total = 0  # separated bonds whose midpoint was above y = 0 when first seen
+    seen_separated = np.zeros(model.bonds.n, dtype=bool)
+    bond_id = np.arange(model.bonds.n)  # original bond index of each current bond
+    in_box_flag = np.zeros(model.bonds.n, dtype=bool)
+    rec: dict[str, list] = {
+        k: []
+        for k in ("t", "m", "broken", "box", "tens", "shear", "yield", "ke", "present", "removed")
+    }
+    snapshots: dict[str, Snapshot] = {}
+    outside_before_open = 0
+    n_removals = 0
+
+    def snap(name):
+        p = model.particles
+        snapshots[name] = Snapshot(model.time, p.position.copy(), p.radius.copy(), grain.copy())
+
+    def sample():
+        nonlocal broken_box_total, gone
+        p, b = model.particles, model.bonds
+        y = p.position[:, 1]
+        sep = b.state == solid.SEPARATED
+        new = sep & ~seen_separated[bond_id]
+        if new.any():
+            mid = 0.5 * (y[b.i[new]] + y[b.j[new]])
+            in_box_flag[bond_id[new]] = mid > 0.0
+            seen_separated[bond_id[new]] = True
+        broken_box_total = int(np.count_nonzero(in_box_flag))
+        rec["t"].append(model.time)
+        gone[:] |= y < y_out  # latched: a disk that has passed out stays discharged
+        rec["m"].append(removed_mass + float(p.mass[gone].sum()))
+        rec["broken"].append(int(sep.sum()) + removed_broken[0])
+        rec["box"].append(broken_box_total)
+        rec["tens"].append(
+            int(np.count_nonzero(sep & (b.mode == solid.MODE_TENSILE))) + removed_broken[2]
+        )
+        rec["shear"].append(
+            int(np.count_nonzero(sep & (b.mode == solid.MODE_SHEAR))) + removed_broken[3]
+        )
+        rec["yield"].append(int(np.count_nonzero(b.state == solid.YIELDED)))
+        inb = y > 0.0
+        v = p.velocity[inb]
+        ke = 0.5 * float(np.sum(p.mass[inb] * np.einsum("ij,ij->i", v, v)))
+        ke += 0.5 * float(np.sum(p.inertia[inb] * p.spin[inb] ** 2))
+        rec["ke"].append(ke)
+        rec["present"].append(float(p.mass.sum()))
+        rec["removed"].append(removed_mass)
+
+    y_out = -0.5 * scene.grain_diameter  # a disk below this is discharged
+    gone = np.zeros(model.particles.n, dtype=bool)
+    t_wall = _time.perf_counter()
+    steps_per_sample = max(1, int(round(cfg.sample_interval / dt)))
+    snap("initial")
+    sample()
+    # --- settling, door closed, local damping on -------------------------------------------
+    n_settle = int(math.ceil(t_open / dt - 1e-9))
+    while model.step_count < n_settle:
+        model.step(min(steps_per_sample, n_settle - model.step_count))
+        sample()
+    x, y = model.particles.position[:, 0], model.particles.position[:, 1]
+    outside_before_open = int(np.count_nonzero((x < 0) | (x > scene.width) | (y < 0)))
+    settled_ke = rec["ke"][-1]
+    snap("settled")
+    model.local_damping = 0.0  # free dynamics from the opening on
+    # --- flow -----------------------------------------------------------------------------
+    t_end = t_open + cfg.flow_time
+    next_snap = t_open + cfg.snapshot_interval
+    while model.time < t_end - 0.5 * dt:
+        model.step(steps_per_sample)
+        remove = _removable(model, scene.grain_diameter, cfg.removal_depth)
+        if remove.any():
+            b = model.bonds
+            cut = remove[b.i] | remove[b.j]
+            cut_sep = cut & (b.state == solid.SEPARATED)
+            removed_broken[0] += np.count_nonzero(cut_sep)
+            removed_broken[2] += np.count_nonzero(cut_sep & (b.mode == solid.MODE_TENSILE))
+            removed_broken[3] += np.count_nonzero(cut_sep & (b.mode == solid.MODE_SHEAR))
+            removed_mass += float(model.particles.mass[remove].sum())
+            keep = ~remove
+            bond_id = bond_id[keep[b.i] & keep[b.j]]
+            grain = grain[keep]
+            gone = gone[keep]
+            model = remove_particles(model, keep)
+            n_removals += 1
+        sample()
+        if model.time >= next_snap - 0.5 * dt:
+            snap(f"t={model.time - t_open:.2f}")
+            next_snap += cfg.snapshot_interval
+            if progress is not None:
+                progress(
+                    {
+                        "label": label,
+                        "time": model.time - t_open,
+                        "discharged": rec["m"][-1],
+                        "broken": rec["broken"][-1],
+                    }
+                )
+        if math.isfinite(stop_after):
+            partial = _result(rec, scene, label, density_factor, t_open, dt, box_mass)
+            plat = partial.plateau(cfg.plateau_tolerance, stop_after)
+            if plat is not None and rec["ke"][-1] < 1e-3 * max(partial.potential_scale, 1e-30):
+                break
+    snap("final")
+    res = _result(rec, scene, label, density_factor, t_open, dt, box_mass)
+    res.snapshots = snapshots
+    res.outside_before_open = outside_before_open
+    res.steps = model.step_count
+    res.contact_rebuilds = getattr(model, "contact_rebuilds", 0)
+    res.wall_s = _time.perf_counter() - t_wall
+    res.settled_kinetic = settled_ke
+    res.n_removals = n_removals
+    return res
+
+
+def _result(rec, scene, label, density_factor, t_open, dt, box_mass) -> CaseResult:
+    a = {k: np.asarray(v, dtype=float) for k, v in rec.items()}
+    res = CaseResult(
+        label=label,
+        density=scene.config.density * density_factor,
+        t_open=t_open,
+        time_step=dt,
+        box_mass=box_mass,
+        n_bonds=scene.pairs.shape[0],
+        times=a["t"],
+        discharged_mass=a["m"],
+        broken_bonds=a["broken"],
+        broken_in_box=a["box"],
+        broken_tensile=a["tens"],
+        broken_shear=a["shear"],
+        yielded_bonds=a["yield"],
+        kinetic_in_box=a["ke"],
+        present_mass=a["present"],
+        removed_mass=a["removed"],
+        outside_before_open=0,
+    )
+    # potential-energy scale of the box: M g H / 2
+    res.potential_scale = 0.5 * box_mass * GRAVITY * scene.height
+    res.grain_mass = box_mass / max(scene.n_grains, 1)
+    return res
+
+
+def arch_geometry(snapshot: Snapshot, scene: Scene, column: float | None = None) -> dict:
+    """Span and height of the arch over the opening, from the lowest disks above it.
+
+    The lower free surface over the opening is sampled in columns of width ``column`` (default
+    two mean disk radii) across the door and one grain diameter on either side: in each column,
+    the lowest point ``y - r`` of the disks not discharged (centre above minus half a grain
+    diameter). Outside the door this surface rests on the floor (``~0``). The abutments are the
+    first columns outside the door, walking out from its centre, whose surface is within
+    ``0.5 radius_min`` of the floor; the span is their distance (inner edges, at least the
+    door width), the height the highest lower-surface point between them (about 0 for a flat
+    arch of grains jammed in the opening).
+
+    Returns
+    -------
+    dict
+        ``span`` [m], ``height`` [m], ``apex_x`` [m], ``left``, ``right`` [m] (abutments),
+        ``x``, ``y_low`` (the sampled lower surface [m], NaN in empty columns),
+        ``span_over_door``.
+    """
+    cfg = scene.config
+    col = column or (cfg.radius_min + cfg.radius_max)
+    x0, x1 = scene.door
+    pad = scene.grain_diameter
+    edges = np.arange(x0 - pad, x1 + pad + col, col)
+    centres = 0.5 * (edges[1:] + edges[:-1])
+    pos, r = snapshot.positions, snapshot.radii
+    inside = pos[:, 1] > -0.5 * scene.grain_diameter  # not discharged
+    px, bottom = pos[inside, 0], pos[inside, 1] - r[inside]
+    y_low = np.full(centres.size, np.nan)
+    idx = np.searchsorted(edges, px) - 1
+    ok = (idx >= 0) & (idx < centres.size)
+    for k, yb in zip(idx[ok], bottom[ok], strict=True):
+        if not yb >= y_low[k]:  # NaN-aware minimum
+            y_low[k] = yb
+    thr = 0.5 * cfg.radius_min
+    mid = int(np.argmin(np.abs(centres - 0.5 * (x0 + x1))))
+    in_door = (centres > x0) & (centres < x1)
+    lifted = in_door | ~(y_low <= thr)  # no floor under the door; NaN (empty) counts as lifted
+    left = mid
+    while left > 0 and lifted[left - 1]:
+        left -= 1
+    right = mid
+    while right < centres.size - 1 and lifted[right + 1]:
+        right += 1
+    seg = y_low[left : right + 1]
+    k = left + int(np.nanargmax(seg)) if np.isfinite(seg).any() else mid
+    x_left = min(float(edges[left]), x0)  # the opening itself is always spanned
+    x_right = max(float(edges[right + 1]), x1)
+    span = x_right - x_left
+    return {
+        "span": span,
+        "height": float(np.nanmax(seg)) if np.isfinite(seg).any() else float("inf"),
+        "apex_x": float(centres[k]),
+        "left": x_left,
+        "right": x_right,
+        "x": centres,
+        "y_low": y_low,
+        "span_over_door": span / (x1 - x0),
+    }
+
+
+def with_size(config: BlockCavingConfig, n_particles: int) -> BlockCavingConfig:
+    """The same scene parameters at another particle count."""
+    return replace(config, n_particles=int(n_particles))
