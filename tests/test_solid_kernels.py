@@ -91,6 +91,8 @@ def _bond_pass(model, dt, viscous=True):
         viscous,
         out,
         blocks,
+        np.zeros((0, 3)),
+        False,
     )
     return out, blocks
 
@@ -193,3 +195,24 @@ def test_thread_count_gives_bitwise_identical_results():
     numba.set_num_threads(numba.config.NUMBA_NUM_THREADS)
     np.testing.assert_array_equal(results[0][0], results[1][0])
     np.testing.assert_array_equal(results[0][1], results[1][1])
+
+
+@pytest.mark.parametrize("fraction", [0.9, 0.3])
+def test_energy_balance_is_exact_for_a_linear_damped_loaded_system(fraction):
+    """Leapfrog energy identity: viscous, local damping, applied force and reactions."""
+    r = 0.01
+    pk = geometry.triangular_lattice(4, 3, r)
+    m = 2500 * np.pi * r * r * 0.01
+    bc = solid.BondClass.with_damping_ratio(1e6, 4e5, 2e5, 0.2, m / 2)
+    model = solid.LatticeModel.from_packing(
+        pk, bc, 2500.0, 0.01, track_energy=True, local_damping=0.3
+    )
+    model.hold([0], "all")
+    model.set_time_step(fraction * model.stable_time_step())
+    model.particles.velocity[:] = np.random.default_rng(0).normal(scale=1e-6, size=(pk.n, 2))
+    model.particles.applied_force[5] = [1e-3, -2e-3]  # small: linear regime
+    model.step(400)
+    e = model.energy()
+    assert e.viscous > 0
+    assert e.damping > 0
+    assert abs(e.balance_error) < 1e-7 * max(e.external_work, e.initial)

@@ -123,6 +123,8 @@ def _drive_rigid(
             True,
             out,
             blocks,
+            np.zeros((0, 3)),
+            False,
         )
         for b in range(bi.shape[0]):
             m = np.sqrt(force[b, 0] ** 2 + force[b, 1] ** 2)
@@ -137,13 +139,14 @@ def _drive_rigid(
     seed=st.integers(0, 10_000),
     spin=st.floats(50.0, 500.0),
     spin_sign=st.sampled_from([-1.0, 1.0]),
-    dt=st.floats(2e-8, 1e-7),
+    spin_dt=st.floats(1e-5, 4e-5),
     vx=st.floats(-10, 10),
     vy=st.floats(-10, 10),
 )
-def test_rigid_motion_keeps_prestress(seed, spin, spin_sign, dt, vx, vy):
+def test_rigid_motion_keeps_prestress(seed, spin, spin_sign, spin_dt, vx, vy):
     """A full turn plus a translation of a pre-stressed assembly: forces ride along unchanged."""
     model, rng = _lattice_model(seed, viscous=True)
+    dt = spin_dt / spin  # realistic: 50-500 rad/s at steps of 2e-8 to 8e-7 s
     p, b, c = model.particles, model.bonds, model.classes
     b.force[:] = rng.normal(scale=100.0, size=(b.n, 2))
     b.moment[:] = rng.normal(scale=0.5, size=b.n)
@@ -188,7 +191,7 @@ def test_rigid_motion_keeps_prestress(seed, spin, spin_sign, dt, vx, vy):
     )
     assert dev[0] < 1e-9  # stored force magnitudes constant through the whole turn
     # body-frame components: the Cayley co-rotation lags the exact angle by
-    # 2 pi (w dt)^2 / 12 over a turn, below 1e-9 at these spins and steps
+    # 2 pi (w dt)^2 / 12 over a turn (about 1e-9 at the largest spin and step drawn)
     p.position[:] = model.particles.position  # not moved by the driver; recompute frame below
     th = omega * n_steps * dt
     cth, sth = np.cos(th), np.sin(th)
@@ -200,9 +203,11 @@ def test_rigid_motion_keeps_prestress(seed, spin, spin_sign, dt, vx, vy):
         + np.column_stack([cth * r[:, 0] - sth * r[:, 1], sth * r[:, 0] + cth * r[:, 1]])
     )
     fn1, fs1 = model.bond_normal_shear()
-    scale = np.abs(b.force).max()
-    assert np.max(np.abs(fn1 - fn0)) < 1e-9 * scale
-    assert np.max(np.abs(fs1 - fs0)) < 1e-9 * scale
+    scale = np.linalg.norm(b.force, axis=1).max()
+    lag = 2 * np.pi * (spin * dt) ** 2 / 12  # Cayley angle lag over a full turn [rad]
+    tol = 1.1 * lag + 4e-16 * n_steps + 1e-11  # plus round-off of the per-step rotation
+    assert np.max(np.abs(fn1 - fn0)) < tol * scale
+    assert np.max(np.abs(fs1 - fs0)) < tol * scale
     np.testing.assert_allclose(b.moment, m0, rtol=0, atol=1e-12 * np.abs(m0).max())
     # the assembly as a whole receives no net force or torque (about any point)
     f, t = _gather(model, out)
@@ -261,6 +266,8 @@ def test_newtons_third_law(seed, rotation):
         True,
         out,
         np.zeros((1, 3)),
+        np.zeros((0, 3)),
+        False,
     )
     f, t = _gather(model, out)
     scale = np.abs(out).max() * b.n

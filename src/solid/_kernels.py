@@ -122,6 +122,8 @@ def _bond_block(
     viscous,
     out,
     energy_blocks,
+    vis_prev,
+    track_visc,
 ):
     """Bond pass over block ``blk`` (see `bond_pass`)."""
     nb = bond_i.shape[0]
@@ -202,11 +204,22 @@ def _bond_block(
         force[b, 0] = fn * nx + fs * sx
         force[b, 1] = fn * ny + fs * sy
         moment[b] = m
+        if track_visc:
+            # second half of the work of last step's viscous force, over this step's motion
+            e_visc += 0.5 * (vis_prev[b, 0] * gx + vis_prev[b, 1] * gy + vis_prev[b, 2] * dw) * dt
+            vis_prev[b, 0] = 0.0
+            vis_prev[b, 1] = 0.0
+            vis_prev[b, 2] = 0.0
         if viscous and st_new != SEPARATED:
             fvn = eta_n_c[k] * gn
             fvs = eta_s_c[k] * gs
             mv = d * d * eta_r_c[k] * dw
-            e_visc += (fvn * gn + fvs * gs + mv * dw) * dt
+            # first half of the work of the new viscous force (it acts over the next step)
+            e_visc += 0.5 * (fvn * gn + fvs * gs + mv * dw) * dt
+            if track_visc:
+                vis_prev[b, 0] = fvn * nx + fvs * sx
+                vis_prev[b, 1] = fvn * ny + fvs * sy
+                vis_prev[b, 2] = mv
             fn += fvn
             fs += fvs
             m += mv
@@ -250,6 +263,8 @@ def bond_pass(
     viscous,
     out,
     energy_blocks,
+    vis_prev,
+    track_visc,
 ):
     """Update every bond for one step and write its total force and torques to ``out``.
 
@@ -290,6 +305,8 @@ def bond_pass(
             viscous,
             out,
             energy_blocks,
+            vis_prev,
+            track_visc,
         )
 
 
@@ -324,6 +341,8 @@ def bond_pass_serial(
     viscous,
     out,
     energy_blocks,
+    vis_prev,
+    track_visc,
 ):
     """Serial `bond_pass` (same results) for problems too small to gain from threads."""
     for blk in range((bond_i.shape[0] + BLOCK - 1) // BLOCK):
@@ -358,6 +377,8 @@ def bond_pass_serial(
             viscous,
             out,
             energy_blocks,
+            vis_prev,
+            track_visc,
         )
 
 
@@ -393,8 +414,10 @@ def _particle_block(
 ):
     """Particle pass over block ``blk`` (see `particle_pass`)."""
     n = position.shape[0]
-    w_ext = 0.0
-    e_damp = 0.0
+    w_now = 0.0
+    w_next = 0.0
+    d_now = 0.0
+    d_next = 0.0
     e_kin = 0.0
     disp2 = 0.0
     for p in range(blk * BLOCK, min(n, (blk + 1) * BLOCK)):
@@ -435,30 +458,32 @@ def _particle_block(
         cons = constraint[p]
         vx0 = velocity[p, 0]
         vy0 = velocity[p, 1]
+        # Work of the non-conservative forces of this pass, F(t) . (v(t-dt/2) + v(t+dt/2)) dt/2:
+        # the first half belongs before the energy report at t, the second half after it.
         if cons & 1:
-            w_ext -= fx * vx0 * dt  # reaction balances the unbalanced force
-            w_ext += ext_x * vx0 * dt
+            gx = ext_x - fx  # applied force plus the reaction that balances the rest
             vx1 = vx0
         else:
+            gx = ext_x
             if damping > 0.0 and vx0 != 0.0:
                 fd = -damping * abs(fx) * (1.0 if vx0 > 0.0 else -1.0)
                 fx += fd
+                d_now -= 0.5 * fd * vx0 * dt
+                d_next -= 0.5 * fd * (vx0 + dt * fx / mp) * dt
             vx1 = vx0 + dt * fx / mp
-            w_ext += ext_x * 0.5 * (vx0 + vx1) * dt
-            if damping > 0.0 and vx0 != 0.0:
-                e_damp -= fd * 0.5 * (vx0 + vx1) * dt
         if cons & 2:
-            w_ext -= fy * vy0 * dt
-            w_ext += ext_y * vy0 * dt
+            gy = ext_y - fy
             vy1 = vy0
         else:
+            gy = ext_y
             if damping > 0.0 and vy0 != 0.0:
                 fd = -damping * abs(fy) * (1.0 if vy0 > 0.0 else -1.0)
                 fy += fd
+                d_now -= 0.5 * fd * vy0 * dt
+                d_next -= 0.5 * fd * (vy0 + dt * fy / mp) * dt
             vy1 = vy0 + dt * fy / mp
-            w_ext += ext_y * 0.5 * (vy0 + vy1) * dt
-            if damping > 0.0 and vy0 != 0.0:
-                e_damp -= fd * 0.5 * (vy0 + vy1) * dt
+        w_now += 0.5 * (gx * vx0 + gy * vy0) * dt
+        w_next += 0.5 * (gx * vx1 + gy * vy1) * dt
         velocity[p, 0] = vx1
         velocity[p, 1] = vy1
         position[p, 0] += dt * vx1
@@ -474,25 +499,28 @@ def _particle_block(
             tq += ext_t
             w0 = spin[p]
             if cons & 4:
-                w_ext -= tq * w0 * dt
-                w_ext += ext_t * w0 * dt
+                gt = ext_t - tq
                 w1 = w0
             else:
-                td = 0.0
+                gt = ext_t
                 if damping > 0.0 and w0 != 0.0:
                     td = -damping * abs(tq) * (1.0 if w0 > 0.0 else -1.0)
                     tq += td
+                    d_now -= 0.5 * td * w0 * dt
+                    d_next -= 0.5 * td * (w0 + dt * tq / inertia[p]) * dt
                 w1 = w0 + dt * tq / inertia[p]
-                e_damp -= td * 0.5 * (w0 + w1) * dt
-                w_ext += ext_t * 0.5 * (w0 + w1) * dt
+            w_now += 0.5 * gt * w0 * dt
+            w_next += 0.5 * gt * w1 * dt
             spin[p] = w1
             rotation_angle[p] += dt * w1
             if want_kinetic:
                 e_kin += 0.5 * inertia[p] * w0 * w1
-    energy_blocks[blk, 0] = w_ext
-    energy_blocks[blk, 1] = e_damp
+    energy_blocks[blk, 0] = w_now
+    energy_blocks[blk, 1] = d_now
     energy_blocks[blk, 2] = e_kin
     energy_blocks[blk, 3] = disp2
+    energy_blocks[blk, 4] = w_next
+    energy_blocks[blk, 5] = d_next
 
 
 @njit(cache=True, parallel=True)
@@ -759,6 +787,8 @@ def advance(
     w_params,
     wall_out,
     wall_energy,
+    vis_prev,
+    initial_step,
 ):
     """Run up to ``n_steps`` leapfrog steps from ``time`` [s]; return (new time, steps done).
 
@@ -774,12 +804,18 @@ def advance(
     dissipation, 2 viscous dissipation, 3 slip (friction/yield) dissipation, 4 broken-bond
     energy, 7 contact dissipation, 8 wall work, 9 wall dissipation [J]; entries 5, 6, 10, 11
     receive the kinetic, bond, contact and wall stored energy at the time of the last step's
-    particle pass (a run that stops early for a rebuild leaves them for the next call).
+    particle pass (a run that stops early for a rebuild leaves them for the next call); entries
+    12-23 hold the parts of 0-11 that belong after that time; entry 24 receives the leapfrog
+    energy at the start of the run when ``initial_step`` (the model's first step).
+    ``vis_prev`` (n_bonds, 3) keeps each bond's viscous force for the second half of its work
+    (used with ``track_energy``).
     """
     done = 0
+    track_visc = track_energy and viscous
     for step in range(n_steps):
         last = step == n_steps - 1
-        if track_energy and last:
+        first = initial_step and step == 0
+        if track_energy and (last or first):
             energy_totals[6] = stored_energy(
                 position, bond_i, bond_j, bond_class, force, moment, state, kn_c, ks_c, kr_c
             )
@@ -804,7 +840,7 @@ def advance(
                 t_new, dt, position, velocity, spin, radius, bond_i, bond_j, bond_class, force,
                 moment, state, mode, time_yield, time_separation, kn_c, ks_c, kr_c, eta_n_c,
                 eta_s_c, eta_r_c, f_t_c, coh_c, tan_phi_c, alpha_c, rotation, viscous, out,
-                bond_energy_blocks,
+                bond_energy_blocks, vis_prev, track_visc,
             )  # fmt: skip
             if has_contacts:
                 contact_pass(
@@ -822,7 +858,7 @@ def advance(
                 t_new, dt, position, velocity, spin, radius, bond_i, bond_j, bond_class, force,
                 moment, state, mode, time_yield, time_separation, kn_c, ks_c, kr_c, eta_n_c,
                 eta_s_c, eta_r_c, f_t_c, coh_c, tan_phi_c, alpha_c, rotation, viscous, out,
-                bond_energy_blocks,
+                bond_energy_blocks, vis_prev, track_visc,
             )  # fmt: skip
             if has_contacts:
                 contact_pass_serial(
@@ -836,22 +872,38 @@ def advance(
             )  # fmt: skip
         done += 1
         if track_energy:
+            # Entries 12 + q hold what belongs after the energy report at the time of this
+            # step's particle pass (DESIGN: leapfrog energy at t uses v(t -+ dt/2)); they move
+            # into entry q at the next step.
+            for q in range(12):
+                energy_totals[q] += energy_totals[12 + q]
+                energy_totals[12 + q] = 0.0
             e_kin = 0.0
             for k in range(particle_energy_blocks.shape[0]):
-                energy_totals[0] += particle_energy_blocks[k, 0]
-                energy_totals[1] += particle_energy_blocks[k, 1]
+                if not first:  # before the first pass there is no interval to book
+                    energy_totals[0] += particle_energy_blocks[k, 0]
+                    energy_totals[1] += particle_energy_blocks[k, 1]
                 e_kin += particle_energy_blocks[k, 2]
+                energy_totals[12] += particle_energy_blocks[k, 4]
+                energy_totals[13] += particle_energy_blocks[k, 5]
             for k in range(bond_energy_blocks.shape[0]):
-                energy_totals[2] += bond_energy_blocks[k, 0]
-                energy_totals[3] += bond_energy_blocks[k, 1]
-                energy_totals[4] += bond_energy_blocks[k, 2]
+                energy_totals[14] += bond_energy_blocks[k, 0]
+                energy_totals[15] += bond_energy_blocks[k, 1]
+                energy_totals[16] += bond_energy_blocks[k, 2]
             if has_contacts:
                 for k in range(contact_energy_blocks.shape[0]):
-                    energy_totals[7] += contact_energy_blocks[k, 0]
+                    energy_totals[19] += contact_energy_blocks[k, 0]
             energy_totals[5] = e_kin
+            if first:
+                # the leapfrog energy at the start, 1/2 m v(-dt/2).v(dt/2) + stored
+                energy_totals[24] = e_kin + energy_totals[6]
+                if has_contacts:
+                    energy_totals[24] += energy_totals[10]
+                if has_walls:
+                    energy_totals[24] += energy_totals[11]
         if has_walls:
-            energy_totals[8] += wall_energy[0]
-            energy_totals[9] += wall_energy[1]
+            energy_totals[20] += wall_energy[0]
+            energy_totals[21] += wall_energy[1]
             wall_energy[0] = 0.0
             wall_energy[1] = 0.0
         if has_contacts:

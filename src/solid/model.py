@@ -173,7 +173,7 @@ class LatticeModel:
         self._c_params = (self.contact_law or ContactLaw(1.0, 0.0)).params()
         self.contacts = ContactState.empty(n)
         self._rebuild_topology()
-        self._energy = np.zeros(12)
+        self._energy = np.zeros(25)
         self._primed = False
         limit = self.stable_time_step()
         if self.time_step is None:
@@ -217,7 +217,8 @@ class LatticeModel:
         nbb = max(1, -(-self.bonds.n // _kernels.BLOCK))
         npb = max(1, -(-self.particles.n // _kernels.BLOCK))
         self._bond_blocks = np.zeros((nbb, 3))
-        self._particle_blocks = np.zeros((npb, 4))
+        self._particle_blocks = np.zeros((npb, 6))
+        self._vis_prev = np.zeros((self.bonds.n if self.track_energy else 0, 3))
         self._stable = None
         self._primed = False
 
@@ -228,15 +229,20 @@ class LatticeModel:
         return bool(self.viscosity and self.classes.viscous)
 
     def stable_time_step(self) -> float:
-        """Predicted stable step [s] (Gershgorin bound, DESIGN 1.4), cached per topology."""
+        """Predicted stable step [s] (Gershgorin bound, DESIGN 1.4), cached per topology.
+
+        With local damping ``alpha`` the bound is divided by ``sqrt(1 + alpha)``.
+        """
         if self._stable is None:
             extra = 0.0
             law = self.contact_law or self.wall_law
             if law is not None:
                 extra = contact_omega2_bound(self.particles, law, self.rotation, bool(self.walls))
+            # local damping amplifies the force of the highest mode up to (1 + alpha) F:
+            # the leapfrog limit becomes 2 / sqrt((1 + alpha) omega_max^2)
             self._stable = stable_time_step(
                 self.particles, self.bonds, self.classes, self.rotation, self.viscous, extra
-            )
+            ) / np.sqrt(1.0 + self.local_damping)
         return self._stable
 
     def set_time_step(self, dt: float) -> None:
@@ -322,11 +328,15 @@ class LatticeModel:
         forces from the current velocities.
         """
         p, b, c = self.particles, self.bonds, self.classes
+        if self.step_count == 0:
+            # velocities or holds set after construction count in the initial energy
+            self._initial_energy = self._mechanical_energy_now()
         _kernels.bond_pass_serial(
             self.time, 0.0, p.position, p.velocity, p.spin, p.radius, b.i, b.j, b.bond_class,
             b.force, b.moment, b.state, b.mode, b.time_yield, b.time_separation, c.kn, c.ks,
             c.kr, c.eta_n, c.eta_s, c.eta_r, c.tensile_strength, c.cohesion, c.tan_phi,
-            c.alpha, self.rotation, self.viscous, self._out, self._bond_blocks,
+            c.alpha, self.rotation, self.viscous, self._out, self._bond_blocks, self._vis_prev,
+            self.track_energy and self.viscous,
         )  # fmt: skip
         if self.track_energy:
             self._energy[4] += float(self._bond_blocks[:, 2].sum())
@@ -381,7 +391,8 @@ class LatticeModel:
             k.rolling_moment, self._c_params, k.out, k.offsets, k.entries, k.energy_blocks,
             k.reference_position if has_contacts else p.position, (0.4 * self.skin) ** 2,
             bool(self.walls), self._wall_p0, self._wall_p1, self._wall_v, self._wall_active,
-            self._wall_fs, self._w_params, self._wall_out, self._wall_energy,
+            self._wall_fs, self._w_params, self._wall_out, self._wall_energy, self._vis_prev,
+            self.step_count == 0,
         )  # fmt: skip
         self.step_count += done
         if has_contacts and done < n:
@@ -471,11 +482,13 @@ class LatticeModel:
             stored = self.stored_energy() + self.contact_stored_energy()
         else:
             stored = float(e[6] + e[10] + e[11])
+        # initial: the leapfrog energy 1/2 m v(-dt/2).v(+dt/2) + stored at the first step
+        initial = self._initial_energy if self.step_count == 0 else float(e[24])
         return EnergyReport(
             time=t, kinetic=kin, stored=stored, external_work=float(e[0] + e[8]),
             contact=float(e[7] + e[9]),
             damping=float(e[1]), viscous=float(e[2]), slip=float(e[3]), broken=float(e[4]),
-            initial=self._initial_energy,
+            initial=initial,
         )  # fmt: skip
 
     # --- queries --------------------------------------------------------------------------------
@@ -491,3 +504,37 @@ class LatticeModel:
     def intact_fraction(self) -> float:
         """Fraction of bonds still intact."""
         return float(np.mean(self.bonds.state == INTACT)) if self.bonds.n else 1.0
+
+    def reorder(self) -> np.ndarray:
+        """Put the particles back in Morton order of their current positions.
+
+        Granular flows scatter neighbours in memory; re-sorting restores locality (DESIGN 2).
+        Bonds, contact histories and wall histories follow their particles; ``self.order``
+        keeps mapping current indices to the original packing. Returns the permutation
+        applied (new index k holds the particle that was at ``perm[k]``).
+        """
+        perm = morton_order(self.particles.position)
+        inverse = np.empty_like(perm)
+        inverse[perm] = np.arange(perm.size)
+        self.particles = self.particles.permuted(perm)
+        self.bonds = self.bonds.renumbered(inverse)
+        if self._wall_fs.shape[0]:
+            self._wall_fs = self._wall_fs[perm].copy()
+        if self.contacts.n:
+            old = self.contacts
+            a, b = inverse[old.i], inverse[old.j]
+            lo, hi = np.minimum(a, b), np.maximum(a, b)
+            key = np.lexsort((hi, lo))
+            # swapping i and j flips the sign of the shear force and rolling moment
+            sign = np.where(a > b, -1.0, 1.0)[key]
+            self.contacts = ContactState(
+                i=lo[key].astype(np.int32), j=hi[key].astype(np.int32), bond=old.bond[key],
+                shear_force=old.shear_force[key] * sign,
+                rolling_moment=old.rolling_moment[key] * sign,
+                out=old.out, offsets=old.offsets, entries=old.entries,
+                reference_position=old.reference_position, energy_blocks=old.energy_blocks,
+            )  # fmt: skip
+        if hasattr(self, "order"):
+            self.order = self.order[perm]
+        self._rebuild_topology()
+        return perm
