@@ -172,3 +172,51 @@ def test_moving_wall_work_enters_the_energy_balance():
     assert model.particles.velocity[0, 1] > 0.1  # kicked upward by the wall
     assert e.external_work > 0
     assert abs(e.balance_error) < 2e-2 * e.external_work
+
+
+def test_granular_run_is_identical_on_one_and_two_threads():
+    import numba
+
+    results = []
+    for threads in (1, 2):
+        numba.set_num_threads(min(threads, numba.config.NUMBA_NUM_THREADS))
+        rng = np.random.default_rng(5)
+        pk = geometry.triangular_lattice(40, 30, 0.01)
+        pos = pk.positions + rng.normal(scale=3e-4, size=pk.positions.shape)
+        law = solid.ContactLaw(
+            1e4, 5e3, 30.0, 0.05, 0.05, rolling_stiffness=0.1, rolling_friction=0.05
+        )
+        model = _loose(
+            pos,
+            np.full(pk.n, 0.0099),
+            law,
+            gravity=(0.0, -9.81),
+            parallel=True,
+            walls=[solid.Wall((-1.0, -0.02), (2.0, -0.02))],
+        )
+        model.step(300)
+        results.append((model.particles.position.copy(), model.contacts.shear_force.copy()))
+    numba.set_num_threads(numba.config.NUMBA_NUM_THREADS)
+    np.testing.assert_array_equal(results[0][0], results[1][0])
+    np.testing.assert_array_equal(results[0][1], results[1][1])
+
+
+def test_reorder_mid_run_changes_nothing_but_round_off():
+    pk = geometry.triangular_lattice(10, 8, 0.01)
+    bond = solid.BondClass(1e6, 4e5, 2e5)
+    law = solid.ContactLaw(1e6, 4e5, 30.0)
+
+    def run(reorder):
+        model = solid.LatticeModel.from_packing(pk, bond, RHO, T, reorder=False, contact_law=law)
+        model.particles.velocity[:] = np.random.default_rng(2).normal(scale=1e-3, size=(pk.n, 2))
+        model.step(100)
+        if reorder:
+            model.particles.position[:] += 0.0  # positions unchanged; order by Morton code
+            model.reorder()
+        model.step(100)
+        out = np.empty_like(model.particles.position)
+        out[model.order] = model.particles.position
+        return out
+
+    a, b = run(False), run(True)
+    np.testing.assert_allclose(a, b, rtol=0, atol=1e-15 * np.abs(a).max() * 100)
