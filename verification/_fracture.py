@@ -1,0 +1,107 @@
+"""Shared helpers of the fracture and contact verification cases (issue 4 section 5).
+
+Material: the granite-like rock of `verification._dynamics` (plane stress E = 60 GPa,
+nu = 0.25, rho = 2700 kg/m^3, disks of radius 5 mm, thickness 1 m) mapped to triangular-lattice
+micro parameters by `solid.triangular_micro_parameters` (``Kr = Ks``), with the bond strengths
+that mapping gives for a continuum tensile strength of 10 MPa, cohesion 20 MPa and friction
+angle 30 deg: ``f_T = 10 MPa * 2 r t = 1e5 N``, ``C = 2e5 N``. Contacts and walls use the bond
+``Kn, Ks`` and a 30 deg friction angle unless a case says otherwise. Units SI.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+import geometry
+import solid
+from verification import _dynamics as dyn
+
+RADIUS = dyn.RADIUS  # [m]
+THICKNESS = dyn.THICKNESS  # [m]
+BOND_TENSILE_STRESS = 10e6  # continuum tensile strength behind f_T [Pa]
+
+
+def rock():
+    """Micro parameters of the rock (see module docstring)."""
+    return dyn.rock()
+
+
+def breakable_class(mp) -> solid.BondClass:
+    """Breakable, undamped bond class with the stiffnesses and strengths of ``mp``."""
+    return solid.BondClass(
+        mp.kn, mp.ks, mp.kr, tensile_strength=mp.tensile_force, cohesion=mp.cohesion_force,
+        friction_angle=float(np.degrees(np.arctan(mp.tan_friction))),
+    )  # fmt: skip
+
+
+def no_bonds() -> tuple[solid.Bonds, solid.BondClassTable]:
+    """An empty bond set and a one-class table (for contact-only models)."""
+    bonds = solid.Bonds.from_pairs(np.zeros((0, 2), dtype=np.int64))
+    return bonds, solid.BondClassTable.from_classes([solid.BondClass(1.0, 1.0)])
+
+
+def random_disc(n_diameters: float, flat_deg: float = 10.0, seed: int = 1) -> geometry.Packing:
+    """A disc of diameter ``D = n_diameters * 2 RADIUS`` cut from a random packing.
+
+    The packing is `geometry.random_packing` with radii 0.8-1.2 ``RADIUS`` over a square of side
+    ``D + 4 RADIUS``, centred on its mean position; disks whose whole area lies inside the circle
+    of diameter ``D`` are kept, and the top and bottom are flattened to loading flats at
+    ``|y| <= (D/2) cos(flat_deg)`` (a flattened Brazilian disc: the load spreads over a few
+    particles instead of one). Centre at the origin.
+    """
+    from geometry.random_packing import random_packing
+
+    diameter = n_diameters * 2.0 * RADIUS
+    side = diameter + 4.0 * RADIUS
+    pk = random_packing(side, side, 0.8 * RADIUS, 1.2 * RADIUS, seed=seed)
+    pos = pk.positions - pk.positions.mean(axis=0)
+    r = pk.radii
+    half = 0.5 * diameter
+    keep = (np.hypot(pos[:, 0], pos[:, 1]) <= half - r) & (
+        np.abs(pos[:, 1]) <= half * np.cos(np.radians(flat_deg)) - r
+    )
+    return geometry.Packing(pos[keep], r[keep])
+
+
+def touching_wall(model, k: int) -> np.ndarray:
+    """Mask of the particles overlapping wall ``k`` now (its current, moved position)."""
+    p = model.particles
+    a = model._wall_p0[k]
+    e = model._wall_p1[k] - a
+    rel = p.position - a
+    u = np.clip(rel @ e / float(e @ e), 0.0, 1.0)
+    q = rel - u[:, None] * e[None, :]
+    return np.einsum("ij,ij->i", q, q) < p.radius**2
+
+
+def wall_force(model, k: int) -> np.ndarray:
+    """Total force [N] (2,) that wall ``k`` exerts on the particles touching it.
+
+    ``model._wall_out`` holds each particle's summed wall force; restricted to the particles
+    touching wall ``k`` it is that wall's force as long as no particle touches two walls (true
+    for the platen tests here: the walls are far apart).
+    """
+    return model._wall_out[touching_wall(model, k), :2].sum(axis=0)
+
+
+def contact_model(
+    packing, bond_class, mp, walls, gap_tolerance=1e-6, contact_law=None, wall_law=None, **options
+) -> solid.LatticeModel:
+    """`LatticeModel.from_packing` with contacts (default: bond ``Kn, Ks``, 30 deg) and walls."""
+    if contact_law is None:
+        contact_law = solid.ContactLaw(mp.kn, mp.ks, 30.0)
+    return solid.LatticeModel.from_packing(
+        packing, bond_class, mp.particle_density, THICKNESS, gap_tolerance=gap_tolerance,
+        contact_law=contact_law, walls=walls, wall_law=wall_law, **options,
+    )  # fmt: skip
+
+
+def bond_midpoints(model) -> np.ndarray:
+    """Midpoints [m] (nb, 2) of all bonds at the current positions."""
+    p, b = model.particles, model.bonds
+    return 0.5 * (p.position[b.i] + p.position[b.j])
+
+
+figure = dyn.figure
+save_plot = dyn.save_plot
+warm_up = dyn.warm_up
