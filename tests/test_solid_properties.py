@@ -41,7 +41,7 @@ def _gather(model, out):
     return f, t
 
 
-@njit(cache=True)
+@njit  # not cached: it inlines solid kernels, whose changes a cache would not see
 def _drive_rigid(
     x0,
     centre0,

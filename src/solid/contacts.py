@@ -10,7 +10,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from solid import _contact_kernels, _kernels
+from solid import _kernels
 
 
 @dataclass(frozen=True)
@@ -184,13 +184,13 @@ class ContactState:
         """Verlet list of pairs with gap < ``skin`` [m]; history copied from ``previous``."""
         n = position.shape[0]
         bond_start = np.searchsorted(bonds.i, np.arange(n + 1)).astype(np.int64)
-        pi, pj, pb = _contact_kernels.build_pairs(
+        pi, pj, pb = _kernels.build_pairs(
             position, radius, float(skin), bond_start, bonds.j, bonds.state
         )
         fs = np.zeros(pi.size)
         mr = np.zeros(pi.size)
         if previous is not None and previous.n:
-            _contact_kernels.transfer_history(
+            _kernels.transfer_history(
                 previous.i, previous.j, previous.shear_force, previous.rolling_moment,
                 pi, pj, fs, mr,
             )  # fmt: skip
@@ -205,13 +205,15 @@ class ContactState:
             offsets=offsets,
             entries=entries,
             reference_position=position.copy(),
-            energy_blocks=np.zeros((max(1, -(-pi.size // _contact_kernels.BLOCK)), 1)),
+            energy_blocks=np.zeros((max(1, -(-pi.size // _kernels.BLOCK)), 1)),
         )
 
     def touching(self, position, radius, bond_state) -> np.ndarray:
         """Mask of listed pairs that overlap and are not held by an unbroken bond."""
         d = np.linalg.norm(position[self.j] - position[self.i], axis=1)
-        free = (self.bond < 0) | (bond_state[np.maximum(self.bond, 0)] == 2)
+        free = self.bond < 0
+        if bond_state.size:
+            free |= bond_state[np.maximum(self.bond, 0)] == 2
         return free & (d < radius[self.i] + radius[self.j])
 
 

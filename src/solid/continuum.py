@@ -240,15 +240,20 @@ def triangular_lattice_moduli(
         ``rho_eff = m/(A_cell t) = pi/(2 sqrt(3)) rho_s``; ``c_p = sqrt((lambda + 2 mu)/rho_eff)``,
         ``c_s = sqrt(mu/rho_eff)``; rotational frequency ``sqrt(24 Ks/m)``.
     """
-    kn, ks, kr, radius, thickness, density = _check_springs(
-        kn, ks, kr, radius, thickness, density
-    )
+    kn, ks, kr, radius, thickness, density = _check_springs(kn, ks, kr, radius, thickness, density)
     d = 2.0 * radius
     factor = _SQRT3 / (4.0 * thickness)
     lam = factor * (kn - ks)
     mu = factor * (kn + ks)
     return _forward(
-        "triangular", lam + 2.0 * mu, lam, mu, 0.5 * _SQRT3 * d**2, radius, thickness, density,
+        "triangular",
+        lam + 2.0 * mu,
+        lam,
+        mu,
+        0.5 * _SQRT3 * d**2,
+        radius,
+        thickness,
+        density,
         24.0 * ks,
     )
 
@@ -280,13 +285,18 @@ def square_lattice_moduli(
         ``rho_eff = m/(d^2 t) = pi/4 rho_s``; axis speeds ``c_p = sqrt(c11/rho_eff)``,
         ``c_s = sqrt(c66/rho_eff)``; rotational frequency ``sqrt(16 Ks/m)``.
     """
-    kn, ks, kr, radius, thickness, density = _check_springs(
-        kn, ks, kr, radius, thickness, density
-    )
+    kn, ks, kr, radius, thickness, density = _check_springs(kn, ks, kr, radius, thickness, density)
     d = 2.0 * radius
     return _forward(
-        "square", kn / thickness, 0.0, ks / (2.0 * thickness), d**2, radius, thickness,
-        density, 16.0 * ks,
+        "square",
+        kn / thickness,
+        0.0,
+        ks / (2.0 * thickness),
+        d**2,
+        radius,
+        thickness,
+        density,
+        16.0 * ks,
     )
 
 
@@ -342,8 +352,17 @@ class MicroParameters:
         return self.mass * (2.0 * self.radius) ** 2 / 8.0
 
 
-def _check_targets(young, density, tensile_strength, cohesion, friction_angle_deg, radius,
-                   thickness, reading, rotational_stiffness_ratio):
+def _check_targets(
+    young,
+    density,
+    tensile_strength,
+    cohesion,
+    friction_angle_deg,
+    radius,
+    thickness,
+    reading,
+    rotational_stiffness_ratio,
+):
     return (
         _check_positive("young", young, "[Pa]"),
         _check_positive("density", density, "[kg/m^3]"),
@@ -423,9 +442,19 @@ def triangular_micro_parameters(
         (``nu > 1/3`` in plane stress, ``nu > 1/4`` in plane strain, ``nu <= -1``), or when a
         value is non-positive or non-finite where it must be positive.
     """
-    (young, density, tensile_strength, cohesion, phi, radius, thickness, reading,
-     ratio) = _check_targets(young, density, tensile_strength, cohesion, friction_angle_deg,
-                             radius, thickness, reading, rotational_stiffness_ratio)
+    (young, density, tensile_strength, cohesion, phi, radius, thickness, reading, ratio) = (
+        _check_targets(
+            young,
+            density,
+            tensile_strength,
+            cohesion,
+            friction_angle_deg,
+            radius,
+            thickness,
+            reading,
+            rotational_stiffness_ratio,
+        )
+    )
     nu = _check_finite("poisson", poisson)
     upper, upper_text = (1.0 / 3.0, "1/3") if reading == "plane_stress" else (0.25, "1/4")
     if not -1.0 < nu <= upper:
@@ -513,9 +542,19 @@ def square_micro_parameters(
     ValueError
         If ``poisson`` is not 0 (naming it), or a value is out of range.
     """
-    (young, density, tensile_strength, cohesion, phi, radius, thickness, reading,
-     ratio) = _check_targets(young, density, tensile_strength, cohesion, friction_angle_deg,
-                             radius, thickness, reading, rotational_stiffness_ratio)
+    (young, density, tensile_strength, cohesion, phi, radius, thickness, reading, ratio) = (
+        _check_targets(
+            young,
+            density,
+            tensile_strength,
+            cohesion,
+            friction_angle_deg,
+            radius,
+            thickness,
+            reading,
+            rotational_stiffness_ratio,
+        )
+    )
     nu = _check_finite("poisson", poisson)
     if abs(nu) > 1e-12:
         raise ValueError(
@@ -638,8 +677,7 @@ def triangular_dynamical_matrix(k_vectors, kn, ks, kr, radius, mass, inertia=Non
     numpy.ndarray, shape (n_k, 3, 3), complex
         Hermitian dynamical matrices [rad^2/s^2].
     """
-    return _dynamical_matrix(k_vectors, _TRIANGULAR_DIRECTIONS, kn, ks, kr, radius, mass,
-                             inertia)
+    return _dynamical_matrix(k_vectors, _TRIANGULAR_DIRECTIONS, kn, ks, kr, radius, mass, inertia)
 
 
 def square_dynamical_matrix(k_vectors, kn, ks, kr, radius, mass, inertia=None) -> np.ndarray:
@@ -685,8 +723,7 @@ def triangular_dispersion(k_vectors, kn, ks, kr, radius, mass, inertia=None) -> 
         Angular frequencies [rad/s], ascending per wave vector (branches are sorted, not
         followed through crossings; use `triangular_dynamical_matrix` for mode shapes).
     """
-    return _frequencies(triangular_dynamical_matrix(k_vectors, kn, ks, kr, radius, mass,
-                                                    inertia))
+    return _frequencies(triangular_dynamical_matrix(k_vectors, kn, ks, kr, radius, mass, inertia))
 
 
 def square_dispersion(k_vectors, kn, ks, kr, radius, mass, inertia=None) -> np.ndarray:

@@ -7,7 +7,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from geometry import Packing, find_bonds, morton_order
-from solid import _contact_kernels, _kernels
+from solid import _kernels
 from solid.contacts import ContactLaw, ContactState, Wall, contact_omega2_bound
 from solid.state import (
     HOLD_ALL,
@@ -168,7 +168,6 @@ class LatticeModel:
         self._wall_active = np.array([w.remove_at > self.time for w in self.walls], dtype=bool)
         self._wall_fs = np.zeros((n if nw else 0, nw))
         self._wall_out = np.zeros((n if nw else 1, 3))
-        self._wall_energy = np.zeros(2)
         self._w_params = (self.wall_law or self.contact_law or ContactLaw(1.0, 0.0)).params()
         self._c_params = (self.contact_law or ContactLaw(1.0, 0.0)).params()
         self.contacts = ContactState.empty(n)
@@ -218,6 +217,7 @@ class LatticeModel:
         npb = max(1, -(-self.particles.n // _kernels.BLOCK))
         self._bond_blocks = np.zeros((nbb, 3))
         self._particle_blocks = np.zeros((npb, 6))
+        self._wall_energy = np.zeros((npb, 2))
         self._vis_prev = np.zeros((self.bonds.n if self.track_energy else 0, 3))
         self._stable = None
         self._primed = False
@@ -343,19 +343,18 @@ class LatticeModel:
         if self.contact_law is not None:
             self._rebuild_contacts()
         if self.walls:
-            _contact_kernels.wall_pass(
+            _kernels.wall_pass(
                 0.0, p.position, p.velocity, p.spin, p.radius, self._wall_p0, self._wall_p1,
                 self._wall_v, self._wall_active, self._wall_fs, self._w_params, self.rotation,
-                self._wall_out, self._wall_energy,
+                self._wall_out, self._wall_energy, False,
             )  # fmt: skip
-            self._wall_energy[:] = 0.0
         self._primed = True
 
     def _rebuild_contacts(self) -> None:
         """Rebuild the Verlet list (history kept) and form its forces at the current time."""
         p = self.particles
         c = ContactState.build(p.position, p.radius, self.skin, self.bonds, self.contacts)
-        _contact_kernels.contact_pass_serial(
+        _kernels.contact_pass_serial(
             0.0, p.position, p.velocity, p.spin, p.radius, c.i, c.j, c.bond, self.bonds.state,
             c.shear_force, c.rolling_moment, self._c_params, self.rotation, c.out,
             c.energy_blocks,
@@ -365,7 +364,8 @@ class LatticeModel:
 
     def _use_parallel(self) -> bool:
         if self.parallel is None:
-            return self.bonds.n >= _kernels.PARALLEL_MIN_BONDS
+            work = self.bonds.n + self.contacts.n + len(self.walls) * self.particles.n
+            return work >= _kernels.PARALLEL_MIN_BONDS
         return bool(self.parallel)
 
     def invalidate(self) -> None:
@@ -379,7 +379,7 @@ class LatticeModel:
         offsets, entries = self._csr
         k = self.contacts
         has_contacts = self.contact_law is not None
-        self.time, done = _kernels.advance(
+        self.time, done, rebuild = _kernels.advance(
             n, self.time, self.time_step, p.position, p.velocity, p.rotation, p.spin, p.radius,
             p.mass, p.inertia, p.applied_force, p.applied_torque, p.constraint,
             float(self.gravity[0]), float(self.gravity[1]), float(self.local_damping),
@@ -395,7 +395,7 @@ class LatticeModel:
             self.step_count == 0,
         )  # fmt: skip
         self.step_count += done
-        if has_contacts and done < n:
+        if rebuild:
             self._rebuild_contacts()
         return done
 
@@ -446,12 +446,12 @@ class LatticeModel:
         p, k = self.particles, self.contacts
         total = 0.0
         if self.contact_law is not None and k.n:
-            total += _contact_kernels.contact_stored_energy(
+            total += _kernels.contact_stored_energy(
                 p.position, p.radius, k.i, k.j, k.bond, self.bonds.state, k.shear_force,
                 k.rolling_moment, self._c_params,
             )  # fmt: skip
         if self.walls:
-            total += _contact_kernels.wall_stored_energy(
+            total += _kernels.wall_stored_energy(
                 p.position, p.radius, self._wall_p0, self._wall_p1, self._wall_active,
                 self._wall_fs, self._w_params,
             )  # fmt: skip
