@@ -48,7 +48,12 @@ class Packing:
     def bounds(self) -> tuple[float, float, float, float]:
         """Return ``(xmin, xmax, ymin, ymax)`` of the disk centres [m]."""
         p = self.positions
-        return float(p[:, 0].min()), float(p[:, 0].max()), float(p[:, 1].min()), float(p[:, 1].max())
+        return (
+            float(p[:, 0].min()),
+            float(p[:, 0].max()),
+            float(p[:, 1].min()),
+            float(p[:, 1].max()),
+        )
 
 
 def triangular_lattice(nx: int, ny: int, radius: float, origin=(0.0, 0.0)) -> Packing:
