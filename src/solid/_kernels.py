@@ -696,47 +696,72 @@ def build_csr(n_particles, bond_i, bond_j):
 
 
 @njit(cache=True)
-def _cell_lists(position, cell):
-    """Sort particles into square cells of side ``cell``: (order, starts, nx, ny, x0, y0)."""
+def _cell_lists(position, radius, cell):
+    """Counting sort of particles into square cells of side >= ``cell``.
+
+    Returns (order, starts, nx, ny, x0, y0, cell, sorted_xyr): ``order[starts[c]:starts[c+1]]``
+    are the particles of cell c, and ``sorted_xyr`` holds their x, y, r in that order
+    (contiguous reads in the neighbour search). The cell grows if the particles spread so far
+    that the grid would exceed ``4 n + 16`` cells.
+    """
     n = position.shape[0]
     x0 = position[:, 0].min()
     y0 = position[:, 1].min()
-    nx = int((position[:, 0].max() - x0) / cell) + 1
-    ny = int((position[:, 1].max() - y0) / cell) + 1
+    span_x = position[:, 0].max() - x0
+    span_y = position[:, 1].max() - y0
+    while (int(span_x / cell) + 1) * (int(span_y / cell) + 1) > 4 * n + 16:
+        cell *= 2.0
+    nx = int(span_x / cell) + 1
+    ny = int(span_y / cell) + 1
     ids = np.empty(n, dtype=np.int64)
+    starts = np.zeros(nx * ny + 1, dtype=np.int64)
     for p in range(n):
         cx = int((position[p, 0] - x0) / cell)
         cy = int((position[p, 1] - y0) / cell)
         ids[p] = cy * nx + cx
-    order = np.argsort(ids, kind="mergesort")
-    starts = np.zeros(nx * ny + 1, dtype=np.int64)
-    for p in range(n):
         starts[ids[p] + 1] += 1
     for c in range(nx * ny):
         starts[c + 1] += starts[c]
-    return order, starts, nx, ny, x0, y0
+    fill = starts[:-1].copy()
+    order = np.empty(n, dtype=np.int64)
+    sorted_xyr = np.empty((n, 3))
+    for p in range(n):  # increasing p within each cell: deterministic
+        k = fill[ids[p]]
+        fill[ids[p]] += 1
+        order[k] = p
+        sorted_xyr[k, 0] = position[p, 0]
+        sorted_xyr[k, 1] = position[p, 1]
+        sorted_xyr[k, 2] = radius[p]
+    return order, starts, nx, ny, x0, y0, cell, sorted_xyr
 
 
 @njit(cache=True)
-def _neighbours(p, position, radius, skin, cell, order, starts, nx, ny, x0, y0, out, count_only):
-    cx = int((position[p, 0] - x0) / cell)
-    cy = int((position[p, 1] - y0) / cell)
+def _neighbours(p, position, radius, skin, cell, order, starts, nx, ny, x0, y0, sxyr, out):
+    """Neighbours q > p within the skin; the first ``len(out)`` go to ``out``; returns count."""
+    px = position[p, 0]
+    py = position[p, 1]
+    rp = radius[p] + skin
+    cx = int((px - x0) / cell)
+    cy = int((py - y0) / cell)
+    cap = out.shape[0]
     k = 0
     for gy in range(max(cy - 1, 0), min(cy + 2, ny)):
         for gx in range(max(cx - 1, 0), min(cx + 2, nx)):
             c = gy * nx + gx
             for s in range(starts[c], starts[c + 1]):
-                q = order[s]
-                if q <= p:
-                    continue
-                dx = position[q, 0] - position[p, 0]
-                dy = position[q, 1] - position[p, 1]
-                reach = radius[p] + radius[q] + skin
+                dx = sxyr[s, 0] - px
+                dy = sxyr[s, 1] - py
+                reach = rp + sxyr[s, 2]
                 if dx * dx + dy * dy < reach * reach:
-                    if not count_only:
-                        out[k] = q
-                    k += 1
+                    q = order[s]
+                    if q > p:
+                        if k < cap:
+                            out[k] = q
+                        k += 1
     return k
+
+
+_SCRATCH = 16  # neighbours kept per particle by the first search
 
 
 @njit(cache=True, parallel=True)
@@ -747,13 +772,14 @@ def build_pairs(position, radius, skin, bond_start, bond_j, bond_state_unused):
     sorted by (i, j)); the bond index of a pair is found by binary search in ``bond_j``.
     """
     n = position.shape[0]
-    cell = 2.0 * radius.max() + skin
-    order, starts, nx, ny, x0, y0 = _cell_lists(position, cell)
+    order, starts, nx, ny, x0, y0, cell, sxyr = _cell_lists(
+        position, radius, 2.0 * radius.max() + skin
+    )
     counts = np.zeros(n + 1, dtype=np.int64)
-    dummy = np.empty(0, dtype=np.int64)
-    for p in prange(n):
+    scratch = np.empty((n, _SCRATCH), dtype=np.int32)
+    for p in prange(n):  # one search; lists longer than _SCRATCH are searched again below
         counts[p + 1] = _neighbours(
-            p, position, radius, skin, cell, order, starts, nx, ny, x0, y0, dummy, True
+            p, position, radius, skin, cell, order, starts, nx, ny, x0, y0, sxyr, scratch[p]
         )
     offsets = np.cumsum(counts)
     npairs = offsets[n]
@@ -762,9 +788,15 @@ def build_pairs(position, radius, skin, bond_start, bond_j, bond_state_unused):
     pb = np.empty(npairs, dtype=np.int64)
     for p in prange(n):
         lo = offsets[p]
-        k = _neighbours(
-            p, position, radius, skin, cell, order, starts, nx, ny, x0, y0, pj[lo:], False
-        )
+        k = offsets[p + 1] - lo
+        if k <= _SCRATCH:
+            for a in range(k):
+                pj[lo + a] = scratch[p, a]
+        else:
+            _neighbours(
+                p, position, radius, skin, cell, order, starts, nx, ny, x0, y0, sxyr,
+                pj[lo : lo + k],
+            )  # fmt: skip
         seg = pj[lo : lo + k]
         # insertion sort of the (short) neighbour list: deterministic (i, j) order
         for a in range(1, k):
@@ -939,9 +971,20 @@ def _wall_block(
         fx = 0.0
         fy = 0.0
         tq = 0.0
+        px = position[p, 0]
+        py = position[p, 1]
+        rp = radius[p]
         for w in range(nw):
             if not wall_active[w]:
                 wall_fs[p, w] = 0.0
+                continue
+            # bounding-box test first: most disks are far from most walls
+            if wall_fs[p, w] == 0.0 and (
+                px + rp < min(wall_p0[w, 0], wall_p1[w, 0])
+                or px - rp > max(wall_p0[w, 0], wall_p1[w, 0])
+                or py + rp < min(wall_p0[w, 1], wall_p1[w, 1])
+                or py - rp > max(wall_p0[w, 1], wall_p1[w, 1])
+            ):
                 continue
             ex = wall_p1[w, 0] - wall_p0[w, 0]
             ey = wall_p1[w, 1] - wall_p0[w, 1]

@@ -354,7 +354,10 @@ class LatticeModel:
         """Rebuild the Verlet list (history kept) and form its forces at the current time."""
         p = self.particles
         c = ContactState.build(p.position, p.radius, self.skin, self.bonds, self.contacts)
-        _kernels.contact_pass_serial(
+        contact_pass = (
+            _kernels.contact_pass if self._use_parallel() else _kernels.contact_pass_serial
+        )
+        contact_pass(
             0.0, p.position, p.velocity, p.spin, p.radius, c.i, c.j, c.bond, self.bonds.state,
             c.shear_force, c.rolling_moment, self._c_params, self.rotation, c.out,
             c.energy_blocks,
