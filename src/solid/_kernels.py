@@ -36,12 +36,13 @@ MODE_SHEAR = 2
 
 
 @njit(cache=True, inline="always")
-def bond_law(fn, fs, m, gn, gs, dw, d, dt, kn, ks, kr, f_t, coh, tan_phi, alpha, state):
+def bond_law(fn, fs, m, gn, gs, dw, d, inv_d, dt, kn, ks, kr, f_t, coh, tan_phi, alpha, state):
     """Rate-form elastic update and Mohr-Coulomb yield of one bond (DESIGN 1.2).
 
     Parameters are the co-rotated stored forces ``fn, fs`` [N] and moment ``m`` [N m], the
     relative contact velocity ``gn, gs`` [m/s], the relative spin ``dw = w_j - w_i`` [rad/s],
-    the bond length ``d`` [m], the step ``dt`` [s], the class parameters and the bond state.
+    the bond length ``d`` [m] and its inverse, the step ``dt`` [s], the class parameters and
+    the bond state.
 
     Returns
     -------
@@ -57,7 +58,7 @@ def bond_law(fn, fs, m, gn, gs, dw, d, dt, kn, ks, kr, f_t, coh, tan_phi, alpha,
     e_slip = 0.0
     e_break = 0.0
     if state == INTACT:
-        fn_eff = fn + 2.0 * alpha / d * abs(m)
+        fn_eff = fn + 2.0 * alpha * inv_d * abs(m)
         if fn_eff > f_t:
             state = YIELDED
             mode = MODE_TENSILE
@@ -78,7 +79,7 @@ def bond_law(fn, fs, m, gn, gs, dw, d, dt, kn, ks, kr, f_t, coh, tan_phi, alpha,
             if abs(m) > m_cap:
                 e_slip += 0.5 * (m * m - m_cap * m_cap) / (kr * d * d)
                 m = m_cap if m > 0.0 else -m_cap
-        fn_eff = fn + 2.0 * alpha / d * abs(m)
+        fn_eff = fn + 2.0 * alpha * inv_d * abs(m)
         fs_max = -tan_phi * fn_eff
         if abs(fs) > fs_max and ks > 0.0:
             e_slip += 0.5 * (fs * fs - fs_max * fs_max) / ks
@@ -139,8 +140,9 @@ def _bond_block(
         dx = position[j, 0] - position[i, 0]
         dy = position[j, 1] - position[i, 1]
         d = np.sqrt(dx * dx + dy * dy)
-        nx = dx / d
-        ny = dy / d
+        inv_d = 1.0 / d
+        nx = dx * inv_d
+        ny = dy * inv_d
         sx = -ny
         sy = nx
         ai = d * radius[i] / (radius[i] + radius[j])
@@ -157,7 +159,7 @@ def _bond_block(
             h = 0.25 * (wi + wj) * dt
         else:
             dw = 0.0
-            h = 0.5 * (gx * sx + gy * sy) * dt / d
+            h = 0.5 * (gx * sx + gy * sy) * dt * inv_d
         gn = gx * nx + gy * ny
         gs = gx * sx + gy * sy
         # Co-rotate the stored force by dphi = 2 h (Cayley form: exactly norm-preserving).
@@ -178,6 +180,7 @@ def _bond_block(
             gs,
             dw,
             d,
+            inv_d,
             dt,
             kn_c[k],
             ks_c[k],
@@ -897,8 +900,9 @@ def _contact_block(
             c_out[c, 3] = 0.0
             continue
         d = np.sqrt(d2)
-        nx = dx / d
-        ny = dy / d
+        inv_d = 1.0 / d
+        nx = dx * inv_d
+        ny = dy * inv_d
         sx = -ny
         sy = nx
         ai = d * radius[i] / rsum
