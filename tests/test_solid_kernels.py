@@ -93,6 +93,7 @@ def _bond_pass(model, dt, viscous=True):
         blocks,
         np.zeros((0, 3)),
         False,
+        True,
     )
     return out, blocks
 

@@ -93,7 +93,7 @@ def _drive_rigid(
             pos[p, 1] = cy + qy
             vel[p, 0] = trans_v[0] - spin * qy
             vel[p, 1] = trans_v[1] + spin * qx
-        _kernels.bond_pass_serial(
+        _kernels.bond_pass(
             k * dt,
             dt,
             pos,
@@ -124,6 +124,7 @@ def _drive_rigid(
             out,
             blocks,
             np.zeros((0, 3)),
+            False,
             False,
         )
         for b in range(bi.shape[0]):
@@ -236,7 +237,7 @@ def test_newtons_third_law(seed, rotation):
     p.velocity[:] = rng.normal(scale=0.3, size=(p.n, 2))
     p.spin[:] = rng.normal(scale=30.0, size=p.n)
     out = np.zeros((b.n, 4))
-    _kernels.bond_pass_serial(
+    _kernels.bond_pass(
         0.0,
         1e-5,
         p.position,
@@ -267,6 +268,7 @@ def test_newtons_third_law(seed, rotation):
         out,
         np.zeros((1, 3)),
         np.zeros((0, 3)),
+        False,
         False,
     )
     f, t = _gather(model, out)

@@ -264,6 +264,7 @@ def bond_pass(
     energy_blocks,
     vis_prev,
     track_visc,
+    parallel,
 ):
     """Update every bond for one step and write its total force and torques to ``out``.
 
@@ -272,113 +273,78 @@ def bond_pass(
     ignored and the stored force co-rotates with the bond itself (``dphi = g.s dt / d``).
     """
     nblocks = (bond_i.shape[0] + BLOCK - 1) // BLOCK
-    for blk in prange(nblocks):
-        _bond_block(
-            blk,
-            time,
-            dt,
-            position,
-            velocity,
-            spin,
-            radius,
-            bond_i,
-            bond_j,
-            bond_class,
-            force,
-            moment,
-            state,
-            mode,
-            time_yield,
-            time_separation,
-            kn_c,
-            ks_c,
-            kr_c,
-            eta_n_c,
-            eta_s_c,
-            eta_r_c,
-            f_t_c,
-            coh_c,
-            tan_phi_c,
-            alpha_c,
-            rotation,
-            viscous,
-            out,
-            energy_blocks,
-            vis_prev,
-            track_visc,
-        )
-
-
-@njit(cache=True)
-def bond_pass_serial(
-    time,
-    dt,
-    position,
-    velocity,
-    spin,
-    radius,
-    bond_i,
-    bond_j,
-    bond_class,
-    force,
-    moment,
-    state,
-    mode,
-    time_yield,
-    time_separation,
-    kn_c,
-    ks_c,
-    kr_c,
-    eta_n_c,
-    eta_s_c,
-    eta_r_c,
-    f_t_c,
-    coh_c,
-    tan_phi_c,
-    alpha_c,
-    rotation,
-    viscous,
-    out,
-    energy_blocks,
-    vis_prev,
-    track_visc,
-):
-    """Serial `bond_pass` (same results) for problems too small to gain from threads."""
-    for blk in range((bond_i.shape[0] + BLOCK - 1) // BLOCK):
-        _bond_block(
-            blk,
-            time,
-            dt,
-            position,
-            velocity,
-            spin,
-            radius,
-            bond_i,
-            bond_j,
-            bond_class,
-            force,
-            moment,
-            state,
-            mode,
-            time_yield,
-            time_separation,
-            kn_c,
-            ks_c,
-            kr_c,
-            eta_n_c,
-            eta_s_c,
-            eta_r_c,
-            f_t_c,
-            coh_c,
-            tan_phi_c,
-            alpha_c,
-            rotation,
-            viscous,
-            out,
-            energy_blocks,
-            vis_prev,
-            track_visc,
-        )
+    if parallel:
+        for blk in prange(nblocks):
+            _bond_block(
+                blk,
+                time,
+                dt,
+                position,
+                velocity,
+                spin,
+                radius,
+                bond_i,
+                bond_j,
+                bond_class,
+                force,
+                moment,
+                state,
+                mode,
+                time_yield,
+                time_separation,
+                kn_c,
+                ks_c,
+                kr_c,
+                eta_n_c,
+                eta_s_c,
+                eta_r_c,
+                f_t_c,
+                coh_c,
+                tan_phi_c,
+                alpha_c,
+                rotation,
+                viscous,
+                out,
+                energy_blocks,
+                vis_prev,
+                track_visc,
+            )
+    else:
+        for blk in range(nblocks):
+            _bond_block(
+                blk,
+                time,
+                dt,
+                position,
+                velocity,
+                spin,
+                radius,
+                bond_i,
+                bond_j,
+                bond_class,
+                force,
+                moment,
+                state,
+                mode,
+                time_yield,
+                time_separation,
+                kn_c,
+                ks_c,
+                kr_c,
+                eta_n_c,
+                eta_s_c,
+                eta_r_c,
+                f_t_c,
+                coh_c,
+                tan_phi_c,
+                alpha_c,
+                rotation,
+                viscous,
+                out,
+                energy_blocks,
+                vis_prev,
+                track_visc,
+            )
 
 
 @njit(cache=True)
@@ -550,6 +516,7 @@ def particle_pass(
     rotation,
     want_kinetic,
     energy_blocks,
+    parallel,
 ):
     """Gather bond forces per particle and advance it by one leapfrog step.
 
@@ -561,98 +528,68 @@ def particle_pass(
     ``want_kinetic``, the kinetic energy ``1/2 m v(t-dt/2) . v(t+dt/2)`` at time t [J].
     """
     nblocks = (position.shape[0] + BLOCK - 1) // BLOCK
-    for blk in prange(nblocks):
-        _particle_block(
-            blk,
-            dt,
-            position,
-            velocity,
-            rotation_angle,
-            spin,
-            mass,
-            inertia,
-            applied_force,
-            applied_torque,
-            constraint,
-            gravity_x,
-            gravity_y,
-            damping,
-            csr_offsets,
-            csr_entries,
-            out,
-            c_offsets,
-            c_entries,
-            c_out,
-            wall_out,
-            has_walls,
-            x_ref,
-            track_disp,
-            rotation,
-            want_kinetic,
-            energy_blocks,
-        )
-
-
-@njit(cache=True)
-def particle_pass_serial(
-    dt,
-    position,
-    velocity,
-    rotation_angle,
-    spin,
-    mass,
-    inertia,
-    applied_force,
-    applied_torque,
-    constraint,
-    gravity_x,
-    gravity_y,
-    damping,
-    csr_offsets,
-    csr_entries,
-    out,
-    c_offsets,
-    c_entries,
-    c_out,
-    wall_out,
-    has_walls,
-    x_ref,
-    track_disp,
-    rotation,
-    want_kinetic,
-    energy_blocks,
-):
-    """Serial `particle_pass` (same results) for small problems."""
-    for blk in range((position.shape[0] + BLOCK - 1) // BLOCK):
-        _particle_block(
-            blk,
-            dt,
-            position,
-            velocity,
-            rotation_angle,
-            spin,
-            mass,
-            inertia,
-            applied_force,
-            applied_torque,
-            constraint,
-            gravity_x,
-            gravity_y,
-            damping,
-            csr_offsets,
-            csr_entries,
-            out,
-            c_offsets,
-            c_entries,
-            c_out,
-            wall_out,
-            has_walls,
-            x_ref,
-            track_disp,
-            rotation,
-            want_kinetic,
-            energy_blocks,
-        )
+    if parallel:
+        for blk in prange(nblocks):
+            _particle_block(
+                blk,
+                dt,
+                position,
+                velocity,
+                rotation_angle,
+                spin,
+                mass,
+                inertia,
+                applied_force,
+                applied_torque,
+                constraint,
+                gravity_x,
+                gravity_y,
+                damping,
+                csr_offsets,
+                csr_entries,
+                out,
+                c_offsets,
+                c_entries,
+                c_out,
+                wall_out,
+                has_walls,
+                x_ref,
+                track_disp,
+                rotation,
+                want_kinetic,
+                energy_blocks,
+            )
+    else:
+        for blk in range(nblocks):
+            _particle_block(
+                blk,
+                dt,
+                position,
+                velocity,
+                rotation_angle,
+                spin,
+                mass,
+                inertia,
+                applied_force,
+                applied_torque,
+                constraint,
+                gravity_x,
+                gravity_y,
+                damping,
+                csr_offsets,
+                csr_entries,
+                out,
+                c_offsets,
+                c_entries,
+                c_out,
+                wall_out,
+                has_walls,
+                x_ref,
+                track_disp,
+                rotation,
+                want_kinetic,
+                energy_blocks,
+            )
 
 
 @njit(cache=True)
@@ -935,30 +872,24 @@ def _contact_block(
 @njit(cache=True, parallel=True)
 def contact_pass(
     dt, position, velocity, spin, radius, ci, cj, cbond, bond_state, c_fs, c_mr, params,
-    rotation, c_out, energy_blocks,
+    rotation, c_out, energy_blocks, parallel,
 ):  # fmt: skip
     """Contact forces of every Verlet pair into ``c_out`` rows (Fx, Fy, torque_i, torque_j).
 
     ``energy_blocks[k, 0]`` receives the energy dissipated in block k this step [J].
     """
-    for blk in prange((ci.shape[0] + BLOCK - 1) // BLOCK):
-        _contact_block(
-            blk, dt, position, velocity, spin, radius, ci, cj, cbond, bond_state, c_fs, c_mr,
-            params, rotation, c_out, energy_blocks,
-        )  # fmt: skip
-
-
-@njit(cache=True)
-def contact_pass_serial(
-    dt, position, velocity, spin, radius, ci, cj, cbond, bond_state, c_fs, c_mr, params,
-    rotation, c_out, energy_blocks,
-):  # fmt: skip
-    """Serial `contact_pass` (same results)."""
-    for blk in range((ci.shape[0] + BLOCK - 1) // BLOCK):
-        _contact_block(
-            blk, dt, position, velocity, spin, radius, ci, cj, cbond, bond_state, c_fs, c_mr,
-            params, rotation, c_out, energy_blocks,
-        )  # fmt: skip
+    if parallel:
+        for blk in prange((ci.shape[0] + BLOCK - 1) // BLOCK):
+            _contact_block(
+                blk, dt, position, velocity, spin, radius, ci, cj, cbond, bond_state, c_fs, c_mr,
+                params, rotation, c_out, energy_blocks,
+            )  # fmt: skip
+    else:
+        for blk in range((ci.shape[0] + BLOCK - 1) // BLOCK):
+            _contact_block(
+                blk, dt, position, velocity, spin, radius, ci, cj, cbond, bond_state, c_fs, c_mr,
+                params, rotation, c_out, energy_blocks,
+            )  # fmt: skip
 
 
 @njit(cache=True)
@@ -1277,42 +1208,23 @@ def advance(
                 )
         want_kinetic = track_energy
         t_new = time + (step + 1) * dt
-        if parallel:
-            particle_pass(
-                dt, position, velocity, rotation_angle, spin, mass, inertia, applied_force,
-                applied_torque, constraint, gravity_x, gravity_y, damping, csr_offsets,
-                csr_entries, out, c_offsets, c_entries, c_out, wall_out, has_walls, x_ref,
-                has_contacts, rotation, want_kinetic, particle_energy_blocks,
+        particle_pass(
+            dt, position, velocity, rotation_angle, spin, mass, inertia, applied_force,
+            applied_torque, constraint, gravity_x, gravity_y, damping, csr_offsets,
+            csr_entries, out, c_offsets, c_entries, c_out, wall_out, has_walls, x_ref,
+            has_contacts, rotation, want_kinetic, particle_energy_blocks, parallel,
+        )  # fmt: skip
+        bond_pass(
+            t_new, dt, position, velocity, spin, radius, bond_i, bond_j, bond_class, force,
+            moment, state, mode, time_yield, time_separation, kn_c, ks_c, kr_c, eta_n_c,
+            eta_s_c, eta_r_c, f_t_c, coh_c, tan_phi_c, alpha_c, rotation, viscous, out,
+            bond_energy_blocks, vis_prev, track_visc, parallel,
+        )  # fmt: skip
+        if has_contacts:
+            contact_pass(
+                dt, position, velocity, spin, radius, c_i, c_j, c_bond, state, c_fs, c_mr,
+                c_params, rotation, c_out, contact_energy_blocks, parallel,
             )  # fmt: skip
-            bond_pass(
-                t_new, dt, position, velocity, spin, radius, bond_i, bond_j, bond_class, force,
-                moment, state, mode, time_yield, time_separation, kn_c, ks_c, kr_c, eta_n_c,
-                eta_s_c, eta_r_c, f_t_c, coh_c, tan_phi_c, alpha_c, rotation, viscous, out,
-                bond_energy_blocks, vis_prev, track_visc,
-            )  # fmt: skip
-            if has_contacts:
-                contact_pass(
-                    dt, position, velocity, spin, radius, c_i, c_j, c_bond, state, c_fs, c_mr,
-                    c_params, rotation, c_out, contact_energy_blocks,
-                )  # fmt: skip
-        else:
-            particle_pass_serial(
-                dt, position, velocity, rotation_angle, spin, mass, inertia, applied_force,
-                applied_torque, constraint, gravity_x, gravity_y, damping, csr_offsets,
-                csr_entries, out, c_offsets, c_entries, c_out, wall_out, has_walls, x_ref,
-                has_contacts, rotation, want_kinetic, particle_energy_blocks,
-            )  # fmt: skip
-            bond_pass_serial(
-                t_new, dt, position, velocity, spin, radius, bond_i, bond_j, bond_class, force,
-                moment, state, mode, time_yield, time_separation, kn_c, ks_c, kr_c, eta_n_c,
-                eta_s_c, eta_r_c, f_t_c, coh_c, tan_phi_c, alpha_c, rotation, viscous, out,
-                bond_energy_blocks, vis_prev, track_visc,
-            )  # fmt: skip
-            if has_contacts:
-                contact_pass_serial(
-                    dt, position, velocity, spin, radius, c_i, c_j, c_bond, state, c_fs, c_mr,
-                    c_params, rotation, c_out, contact_energy_blocks,
-                )  # fmt: skip
         if has_walls:
             wall_pass(
                 dt, position, velocity, spin, radius, wall_p0, wall_p1, wall_velocity,

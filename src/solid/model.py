@@ -331,12 +331,12 @@ class LatticeModel:
         if self.step_count == 0:
             # velocities or holds set after construction count in the initial energy
             self._initial_energy = self._mechanical_energy_now()
-        _kernels.bond_pass_serial(
+        _kernels.bond_pass(
             self.time, 0.0, p.position, p.velocity, p.spin, p.radius, b.i, b.j, b.bond_class,
             b.force, b.moment, b.state, b.mode, b.time_yield, b.time_separation, c.kn, c.ks,
             c.kr, c.eta_n, c.eta_s, c.eta_r, c.tensile_strength, c.cohesion, c.tan_phi,
             c.alpha, self.rotation, self.viscous, self._out, self._bond_blocks, self._vis_prev,
-            self.track_energy and self.viscous,
+            self.track_energy and self.viscous, False,
         )  # fmt: skip
         if self.track_energy:
             self._energy[4] += float(self._bond_blocks[:, 2].sum())
@@ -354,13 +354,10 @@ class LatticeModel:
         """Rebuild the Verlet list (history kept) and form its forces at the current time."""
         p = self.particles
         c = ContactState.build(p.position, p.radius, self.skin, self.bonds, self.contacts)
-        contact_pass = (
-            _kernels.contact_pass if self._use_parallel() else _kernels.contact_pass_serial
-        )
-        contact_pass(
+        _kernels.contact_pass(
             0.0, p.position, p.velocity, p.spin, p.radius, c.i, c.j, c.bond, self.bonds.state,
             c.shear_force, c.rolling_moment, self._c_params, self.rotation, c.out,
-            c.energy_blocks,
+            c.energy_blocks, self._use_parallel(),
         )  # fmt: skip
         self.contacts = c
         self.contact_rebuilds = getattr(self, "contact_rebuilds", 0) + 1
