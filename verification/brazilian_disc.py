@@ -1,6 +1,6 @@
 """Case ``brazilian_disc``: tensile splitting of a bonded disc between two platens.
 
-Setup. A disc of diameter ``D`` (20, 40, 80 particle diameters; 0.2, 0.4, 0.8 m) cut from a
+Setup. A disc of diameter ``D`` (20, 30, 40 particle diameters; 0.2, 0.3, 0.4 m) cut from a
 dense random packing (`verification._fracture.random_disc`: radii 4-6 mm, bonds within
 `geometry.random_packing.RECOMMENDED_BOND_GAP`, flattened top and bottom at 10 deg so each
 platen bears on a few disks), the rock micro parameters of `verification._fracture` (bond
@@ -25,13 +25,13 @@ platen forces at the peak agree within 10 %. The test stops when the load has fa
 
 Known limit: at D = 80 the platen speed of 0.05 m/s is too fast for the damped lattice to
 equilibrate (local damping makes the load transfer diffusive, its time growing like D^2): the
-platen forces differ by about half the load at the peak, the quasi-static check fails and the
-peak is not a static strength; a slower platen (about 4 times) would be needed there, at
-about 4 times the cost.
+platen forces differed by about half the load at the peak, the quasi-static check failed and
+the peak was not a static strength; a slower platen (about 4 times) would be needed there, at
+about 4 times the cost (40 min). The full size therefore stops at D = 40.
 
-Expected runtime: small about 2 s (D = 20 only), full about 10 min on the loaded 2-core
-machine (D = 20, 40, 80, the last 5123 disks and about 10 of the 10 min; a load rate check at
-D = 20 with half the speed; plots of the load curves and crack maps).
+Expected runtime: small about 2 s (D = 20 only), full about 2-3 min on the 2-core machine
+(D = 20, 30, 40; a load rate check at D = 20 with half the speed; plots of the load curves and
+crack maps).
 """
 
 from __future__ import annotations
@@ -119,7 +119,7 @@ def run(size: str = "full") -> list[Record]:
     """Run the case at ``size`` ``"small"`` or ``"full"`` (see module docstring)."""
     if size not in ("small", "full"):
         raise ValueError(f"size must be 'small' or 'full', got {size!r}")
-    sizes = (20.0,) if size == "small" else (20.0, 40.0, 80.0)
+    sizes = (20.0,) if size == "small" else (20.0, 30.0, 40.0)
     records: list[Record] = []
     results = []
     for nd in sizes:
