@@ -220,3 +220,36 @@ def test_reorder_mid_run_changes_nothing_but_round_off():
 
     a, b = run(False), run(True)
     np.testing.assert_allclose(a, b, rtol=0, atol=1e-15 * np.abs(a).max() * 100)
+
+
+def test_remove_particles_keeps_the_rest_and_books_the_energy():
+    pk = geometry.triangular_lattice(10, 8, 0.01)
+    bond = solid.BondClass(1e6, 4e5, 2e5, tensile_strength=0.5, cohesion=0.5)
+    law = solid.ContactLaw(1e6, 4e5, 30.0)
+
+    def make():
+        m = solid.LatticeModel.from_packing(
+            pk, bond, RHO, T, contact_law=law, track_energy=True, gravity=(0.0, -9.81)
+        )
+        m.particles.velocity[:] = np.random.default_rng(4).normal(scale=0.05, size=(pk.n, 2))
+        return m
+
+    a, b = make(), make()
+    a.step(300)
+    b.step(300)
+    gone = np.flatnonzero(b.particles.position[:, 1] < np.median(b.particles.position[:, 1]))
+    kept = b.remove_particles(gone)
+    assert b.particles.n == pk.n - gone.size
+    # bonds and contacts of the kept particles keep their state, renumbered
+    np.testing.assert_array_equal(b.particles.position, a.particles.position[kept])
+    assert np.all(b.bonds.i < b.particles.n)
+    assert np.all(b.bonds.j < b.particles.n)
+    e = b.energy()
+    assert e.removed > 0
+    b.step(200)
+    e = b.energy()
+    assert abs(e.balance_error) < 5e-2 * (e.initial + abs(e.external_work))
+    # intact bonds still carry no contact force
+    k = b.contacts
+    held = (k.bond >= 0) & (b.bonds.state[np.maximum(k.bond, 0)] != solid.SEPARATED)
+    assert np.all(k.out[held] == 0.0)

@@ -48,8 +48,9 @@ def bond_law(fn, fs, m, gn, gs, dw, d, inv_d, dt, kn, ks, kr, f_t, coh, tan_phi,
     -------
     (fn, fs, m, state, mode, e_slip, e_break)
         Updated stored forces, the new state, the failure mode if the bond yielded now (else
-        0), the elastic energy removed by the return to the yield surface [J] and the energy
-        released by separation [J].
+        0), the energy removed by the return to the yield surface [J] and the energy released
+        by separation [J], both in the leapfrog sense: the drop of stored energy less half the
+        work the removed force would do over the step (exact for a linear spring).
     """
     fn = fn + kn * gn * dt
     fs = fs + ks * gs * dt
@@ -68,22 +69,26 @@ def bond_law(fn, fs, m, gn, gs, dw, d, inv_d, dt, kn, ks, kr, f_t, coh, tan_phi,
     if state == YIELDED:
         if fn >= 0.0:
             # Tension on a yielded bond: it separates and releases its stored energy.
-            e_break = 0.5 * fn * fn / kn
+            # In leapfrog terms the release is the stored energy less half the work the
+            # dropped force would do over this step: F^2/2K - F.g dt/2 (exact for a spring).
+            e_break = 0.5 * fn * fn / kn - 0.5 * fn * gn * dt
             if ks > 0.0:
-                e_break += 0.5 * fs * fs / ks
+                e_break += 0.5 * fs * fs / ks - 0.5 * fs * gs * dt
             if kr > 0.0:
-                e_break += 0.5 * m * m / (kr * d * d)
+                e_break += 0.5 * m * m / (kr * d * d) - 0.5 * m * dw * dt
             return 0.0, 0.0, 0.0, SEPARATED, mode, 0.0, e_break
         if alpha > 0.0 and kr > 0.0:
             m_cap = -fn * d / (2.0 * alpha)
             if abs(m) > m_cap:
-                e_slip += 0.5 * (m * m - m_cap * m_cap) / (kr * d * d)
-                m = m_cap if m > 0.0 else -m_cap
+                m_new = m_cap if m > 0.0 else -m_cap
+                e_slip += 0.5 * (m * m - m_new * m_new) / (kr * d * d) - 0.5 * (m - m_new) * dw * dt
+                m = m_new
         fn_eff = fn + 2.0 * alpha * inv_d * abs(m)
         fs_max = -tan_phi * fn_eff
         if abs(fs) > fs_max and ks > 0.0:
-            e_slip += 0.5 * (fs * fs - fs_max * fs_max) / ks
-            fs = fs_max if fs > 0.0 else -fs_max
+            fs_new = fs_max if fs > 0.0 else -fs_max
+            e_slip += 0.5 * (fs * fs - fs_new * fs_new) / ks - 0.5 * (fs - fs_new) * gs * dt
+            fs = fs_new
     return fn, fs, m, state, mode, e_slip, e_break
 
 

@@ -44,8 +44,9 @@ class EnergyReport:
     """Energy bookkeeping [J] at ``time`` [s].
 
     ``balance_error = kinetic + stored + dissipated - (initial + external_work)``, where
-    dissipated = damping + viscous + slip + broken + contact, ``stored`` holds bonds, contacts
-    and walls, and ``external_work`` includes the work of moving walls. The kinetic energy is
+    dissipated = damping + viscous + slip + broken + contact + removed (the kinetic and stored
+    energy of particles taken out by `LatticeModel.remove_particles`), ``stored`` holds bonds,
+    contacts and walls, and ``external_work`` includes the work of moving walls. The kinetic energy is
     the leapfrog one, ``1/2 m v(t - dt/2) . v(t + dt/2)`` (plus rotation), which the scheme
     conserves exactly for a linear undamped system.
     """
@@ -60,11 +61,12 @@ class EnergyReport:
     broken: float
     initial: float
     contact: float = 0.0
+    removed: float = 0.0
 
     @property
     def dissipated(self) -> float:
         """Total dissipated energy [J]."""
-        return self.damping + self.viscous + self.slip + self.broken + self.contact
+        return self.damping + self.viscous + self.slip + self.broken + self.contact + self.removed
 
     @property
     def balance_error(self) -> float:
@@ -172,7 +174,7 @@ class LatticeModel:
         self._c_params = (self.contact_law or ContactLaw(1.0, 0.0)).params()
         self.contacts = ContactState.empty(n)
         self._rebuild_topology()
-        self._energy = np.zeros(25)
+        self._energy = np.zeros(26)
         self._primed = False
         limit = self.stable_time_step()
         if self.time_step is None:
@@ -480,13 +482,16 @@ class LatticeModel:
             t = self.time - self.time_step
         if self.step_count == 0:
             stored = self.stored_energy() + self.contact_stored_energy()
+            contact = 0.0
         else:
             stored = float(e[6] + e[10] + e[11])
+            contact = float(e[7] + e[9])
         # initial: the leapfrog energy 1/2 m v(-dt/2).v(+dt/2) + stored at the first step
         initial = self._initial_energy if self.step_count == 0 else float(e[24])
         return EnergyReport(
             time=t, kinetic=kin, stored=stored, external_work=float(e[0] + e[8]),
-            contact=float(e[7] + e[9]),
+            contact=float(contact),
+            removed=float(e[25]),
             damping=float(e[1]), viscous=float(e[2]), slip=float(e[3]), broken=float(e[4]),
             initial=initial,
         )  # fmt: skip
@@ -504,6 +509,66 @@ class LatticeModel:
     def intact_fraction(self) -> float:
         """Fraction of bonds still intact."""
         return float(np.mean(self.bonds.state == INTACT)) if self.bonds.n else 1.0
+
+    def remove_particles(self, index) -> np.ndarray:
+        """Take particles out of the model (e.g. fragments that left through a trapdoor).
+
+        Bonds and contacts touching them are dropped; everything else keeps its state and
+        history, in the same order. With ``track_energy`` their kinetic energy and the stored
+        energy of the dropped bonds and contacts are booked as ``removed``. ``self.order``
+        keeps mapping current indices to the original packing. Returns the kept indices.
+        """
+        p = self.particles
+        mask = np.zeros(p.n, dtype=bool)
+        mask[np.asarray(index)] = True
+        keep = np.flatnonzero(~mask)
+        if keep.size == p.n:
+            return keep
+        new_of_old = np.full(p.n, -1, dtype=np.int64)
+        new_of_old[keep] = np.arange(keep.size)
+        b = self.bonds
+        kb = ~(mask[b.i] | mask[b.j])
+        new_bond_of_old = np.cumsum(kb) - 1  # valid where kb
+        k = self.contacts
+        kc = ~(mask[k.i] | mask[k.j]) if k.n else np.zeros(0, dtype=bool)
+        if self.track_energy:
+            kin = 0.5 * np.sum(p.mass[mask] * np.einsum("ij,ij->i", p.velocity[mask],
+                                                          p.velocity[mask]))  # fmt: skip
+            if self.rotation:
+                kin += 0.5 * np.sum(p.inertia[mask] * p.spin[mask] ** 2)
+            before = self.stored_energy() + self.contact_stored_energy()
+        self.particles = p.permuted(keep)
+        self.bonds = Bonds(
+            i=new_of_old[b.i[kb]].astype(np.int32), j=new_of_old[b.j[kb]].astype(np.int32),
+            bond_class=b.bond_class[kb], force=b.force[kb], moment=b.moment[kb],
+            state=b.state[kb], mode=b.mode[kb], time_yield=b.time_yield[kb],
+            time_separation=b.time_separation[kb],
+        )  # fmt: skip
+        if self._vis_prev.shape[0]:
+            self._vis_prev = self._vis_prev[kb].copy()
+        if k.n:
+            self.contacts = ContactState(
+                i=new_of_old[k.i[kc]].astype(np.int32), j=new_of_old[k.j[kc]].astype(np.int32),
+                bond=np.where(k.bond[kc] >= 0, new_bond_of_old[np.maximum(k.bond[kc], 0)], -1),
+                shear_force=k.shear_force[kc],
+                rolling_moment=k.rolling_moment[kc], out=k.out[kc], offsets=k.offsets,
+                entries=k.entries, reference_position=k.reference_position,
+                energy_blocks=k.energy_blocks,
+            )  # fmt: skip
+        else:
+            self.contacts = ContactState.empty(keep.size)
+        if self._wall_fs.shape[0]:
+            self._wall_fs = self._wall_fs[keep].copy()
+            self._wall_out = self._wall_out[keep].copy()
+        if hasattr(self, "order"):
+            self.order = self.order[keep]
+        vis_prev = self._vis_prev
+        self._rebuild_topology()
+        self._vis_prev = vis_prev
+        if self.track_energy:
+            after = self.stored_energy() + self.contact_stored_energy()
+            self._energy[25] += kin + before - after
+        return keep
 
     def reorder(self) -> np.ndarray:
         """Put the particles back in Morton order of their current positions.
