@@ -46,9 +46,10 @@ class EnergyReport:
     ``balance_error = kinetic + stored + dissipated - (initial + external_work)``, where
     dissipated = damping + viscous + slip + broken + contact + removed (the kinetic and stored
     energy of particles taken out by `LatticeModel.remove_particles`), ``stored`` holds bonds,
-    contacts and walls, and ``external_work`` includes the work of moving walls. The kinetic energy is
-    the leapfrog one, ``1/2 m v(t - dt/2) . v(t + dt/2)`` (plus rotation), which the scheme
-    conserves exactly for a linear undamped system.
+    contacts and walls, and ``external_work`` includes the work of moving walls. The kinetic
+    energy is the leapfrog one, ``1/2 m v(t - dt/2) . v(t + dt/2)`` (plus rotation), which the
+    scheme conserves exactly for a linear undamped system. Bond bookkeeping is exact for linear
+    systems; contacts are booked to first order in the step.
     """
 
     time: float
