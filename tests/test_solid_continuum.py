@@ -151,8 +151,7 @@ def test_triangular_moduli_match_numerical_homogenisation(kn, ks):
 def test_square_moduli_match_numerical_homogenisation(kn, ks):
     moduli = square_lattice_moduli(kn, ks, KR, RADIUS, THICKNESS, DENSITY)
     stiffness, ratios, _ = homogenise(SQUARE, moduli.cell_area, kn, ks, KR)
-    np.testing.assert_allclose(stiffness, closed_form_voigt(moduli), rtol=0,
-                               atol=1e-9 * moduli.c11)
+    np.testing.assert_allclose(stiffness, closed_form_voigt(moduli), rtol=0, atol=1e-9 * moduli.c11)
     np.testing.assert_allclose(ratios, 1.0, rtol=1e-9)
     assert moduli.isotropic == (ks == kn)
 
@@ -181,8 +180,10 @@ def test_triangular_closed_forms_in_spring_constants():
 def test_square_closed_forms_in_spring_constants():
     m = square_lattice_moduli(KN, KS, KR, RADIUS, THICKNESS, DENSITY)
     assert (m.c11, m.c12, m.c66) == pytest.approx((KN / THICKNESS, 0.0, KS / (2 * THICKNESS)))
-    for young, nu in [(m.young_plane_stress, m.poisson_plane_stress),
-                      (m.young_plane_strain, m.poisson_plane_strain)]:
+    for young, nu in [
+        (m.young_plane_stress, m.poisson_plane_stress),
+        (m.young_plane_strain, m.poisson_plane_strain),
+    ]:
         assert young == pytest.approx(KN / THICKNESS, rel=1e-14)
         assert nu == 0.0
     assert m.effective_density == pytest.approx(math.pi / 4 * DENSITY, rel=1e-14)
@@ -202,10 +203,19 @@ def test_square_closed_forms_in_spring_constants():
 def test_triangular_inverse_round_trip(reading, poissons):
     young, rho = 63e9, 2700.0
     for nu in poissons:
-        p = triangular_micro_parameters(young, nu, rho, 8e6, 20e6, 35.0, RADIUS, THICKNESS,
-                                        reading=reading, rotational_stiffness_ratio=0.5)
-        m = triangular_lattice_moduli(p.kn, p.ks, p.kr, p.radius, p.thickness,
-                                      p.particle_density)
+        p = triangular_micro_parameters(
+            young,
+            nu,
+            rho,
+            8e6,
+            20e6,
+            35.0,
+            RADIUS,
+            THICKNESS,
+            reading=reading,
+            rotational_stiffness_ratio=0.5,
+        )
+        m = triangular_lattice_moduli(p.kn, p.ks, p.kr, p.radius, p.thickness, p.particle_density)
         suffix = reading
         assert getattr(m, f"young_{suffix}") == pytest.approx(young, rel=1e-12)
         assert getattr(m, f"poisson_{suffix}") == pytest.approx(nu, rel=1e-12, abs=1e-12)
@@ -236,10 +246,21 @@ def test_square_inverse_round_trip():
     assert m.poisson_plane_stress == 0.0
     assert m.effective_density == pytest.approx(rho, rel=1e-12)
     assert m.isotropic
-    aniso = square_micro_parameters(young, 0.0, rho, 5e6, 10e6, 30.0, RADIUS, THICKNESS,
-                                    reading="plane_strain", shear_modulus=7e9)
-    m = square_lattice_moduli(aniso.kn, aniso.ks, aniso.kr, RADIUS, THICKNESS,
-                              aniso.particle_density)
+    aniso = square_micro_parameters(
+        young,
+        0.0,
+        rho,
+        5e6,
+        10e6,
+        30.0,
+        RADIUS,
+        THICKNESS,
+        reading="plane_strain",
+        shear_modulus=7e9,
+    )
+    m = square_lattice_moduli(
+        aniso.kn, aniso.ks, aniso.kr, RADIUS, THICKNESS, aniso.particle_density
+    )
     assert m.c66 == pytest.approx(7e9, rel=1e-12)
     assert m.young_plane_strain == pytest.approx(young, rel=1e-12)
     assert not m.isotropic
@@ -261,8 +282,10 @@ GOOD = {
     ("changes", "pattern"),
     [
         ({"poisson": 0.34}, "poisson = 0.34 .*plane-stress.*-1 < poisson <= 1/3"),
-        ({"poisson": 0.26, "reading": "plane_strain"},
-         "poisson = 0.26 .*plane-strain.*-1 < poisson <= 1/4"),
+        (
+            {"poisson": 0.26, "reading": "plane_strain"},
+            "poisson = 0.26 .*plane-strain.*-1 < poisson <= 1/4",
+        ),
         ({"poisson": -1.0}, "poisson = -1.0 .*-1 < poisson <= 1/3"),
         ({"poisson": -1.5, "reading": "plane_strain"}, "poisson = -1.5 .*1/4"),
         ({"young": 0.0}, "young = 0.0 [Pa] must be > 0"),
@@ -318,12 +341,14 @@ def test_bond_stiffness_matrix_gives_the_bond_energy():
     for _ in range(5):
         q = rng.normal(size=6)
         delta = q[3:5] - q[0:2] - 0.5 * d * (q[2] + q[5]) * s
-        energy = 0.5 * (KN * (delta @ n) ** 2 + KS * (delta @ s) ** 2
-                        + KR * d**2 * (q[5] - q[2]) ** 2)
+        energy = 0.5 * (
+            KN * (delta @ n) ** 2 + KS * (delta @ s) ** 2 + KR * d**2 * (q[5] - q[2]) ** 2
+        )
         assert 0.5 * q @ k @ q == pytest.approx(energy, rel=1e-12)
     # rigid motions cost nothing: translation and rotation about the bond midpoint
-    rigid_rotation = np.array([0.5 * d * n[1], -0.5 * d * n[0], 1.0,
-                               -0.5 * d * n[1], 0.5 * d * n[0], 1.0])
+    rigid_rotation = np.array(
+        [0.5 * d * n[1], -0.5 * d * n[0], 1.0, -0.5 * d * n[1], 0.5 * d * n[0], 1.0]
+    )
     np.testing.assert_allclose(k @ rigid_rotation, 0.0, atol=1e-12 * KN * d)
     np.testing.assert_allclose(k @ np.array([1.0, 0, 0, 1.0, 0, 0]), 0.0, atol=1e-6)
 
