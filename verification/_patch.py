@@ -332,22 +332,19 @@ def relax(
     `DR_CHECK` until `out_of_balance` is below ``tolerance`` or ``max_steps`` is reached.
     ``converged`` also requires every bond to be still intact.
 
-    Time step: ``0.9 / sqrt(1 + local_damping)`` times the model's predicted stable step. Local
-    damping ``-alpha |F| sign(v)`` raises the effective stiffness of a mode moving against its
-    force to ``(1 + alpha) K``; the highest modes are in that phase at every step, so the
-    leapfrog limit becomes ``2 / sqrt((1 + alpha) lambda_max)``. `solid.LatticeModel` ignores
-    this: on the 20 x 20 triangular patch with the boundary held the predicted step is 0.854 of
-    the exact undamped limit, so its default (0.9 of the predicted step) is 1.002 times the
-    damped limit at alpha = 0.7; the rotational Nyquist mode grows by about 1.1 per step after
-    the ramp (measured), ending in `solid.SimulationDiverged` with unbreakable bonds, or in
-    broken bonds and free particles spinning at 420 rad/s with granite strengths.
+    Time step: the model's default, 0.9 of its predicted stable step. Local damping
+    ``-alpha |F| sign(v)`` raises the effective stiffness of a mode moving against its force to
+    ``(1 + alpha) K``; the highest modes are in that phase at every step, so the leapfrog limit
+    is ``2 / sqrt((1 + alpha) lambda_max)``, which `solid.LatticeModel.stable_time_step`
+    includes (before it did, the default step was 1.002 times the damped limit at alpha = 0.7
+    on the 20 x 20 triangular patch and the rotational Nyquist mode grew by about 1.1 per
+    step; this case found it).
     """
     t0 = time.perf_counter()
     p = model.particles
     x0 = p.position.copy()
     model.hold(boundary, "all")
-    safety = solid.DEFAULT_SAFETY / math.sqrt(1.0 + model.local_damping)
-    model.set_time_step(safety * model.stable_time_step())
+    model.set_time_step(solid.DEFAULT_SAFETY * model.stable_time_step())
     ramp_time = ramp_steps * model.time_step
     model.hold(boundary, "all", velocity=(x0[boundary] @ eps.T) / ramp_time)
     model.step(ramp_steps)

@@ -15,11 +15,12 @@ message (none is refused here). Granite-like micro parameters of
    lattice, a sudden pressure of 1 GPa on its wall applied as ``applied_force`` on the
    particles within 1.5 r of the wall: ``p * (2 pi R / n_wall) * t``, radially outward,
    constant from t = 0. Bonds unbreakable (the case checks stability and the energy balance
-   with external work, not fracture). The wall strain is about p / (2 mu) = 2 %, but the
-   measured balance error does not come from that geometric non-linearity: it scales with
-   the step and not with the load, a bookkeeping term of the external work (see
-   docs/verification_dynamics.md); tolerance 5e-2. Reported: max displacement, and its ratio
-   to the static Lame value ``p R / (2 mu)`` (a sudden load overshoots up to twice it).
+   with external work, not fracture). The wall strain is about p / (2 mu) = 2 %: the measured
+   balance error (2.0e-2 at 1 GPa, 1.9e-3 at 100 MPa, 1.9e-4 at 10 MPa) is proportional to the
+   load, i.e. the geometric non-linearity of the co-rotational rate form at that strain (the
+   bookkeeping itself is exact for linear systems); tolerance 5e-2. Reported: max
+   displacement, and its ratio to the static Lame value ``p R / (2 mu)`` (a sudden load
+   overshoots up to twice it).
    The same with the real strengths of `rock` (10 MPa tension, 20 MPa cohesion, 30 deg) is
    reported too: the wall fractures, loose wall particles keep their constant applied force
    and run away, and the divergence check stops the run with a message naming step, particle
@@ -43,9 +44,8 @@ from verification._harness import Record, format_table, timed
 CASE = "hard_cases_solid"
 AMPLITUDE = 1e-5
 PRESSURE = 1e9  # [Pa]
-# Sudden load: the balance error is a bookkeeping term ~ dt, independent of the load amplitude
-# (3.5e-2 / 1.5e-2 / 8e-3 at 0.9 / 0.3 / 0.1 of the predicted step, the same at 10 MPa and
-# 1 GPa; see docs/verification_dynamics.md), so the stated tolerance is 5e-2.
+# Sudden load: the balance error is proportional to the load (2.0e-2 / 1.9e-3 / 1.9e-4 at
+# 1 GPa / 100 MPa / 10 MPa): geometric non-linearity at 2 % wall strain; tolerance 5e-2.
 HOLE_TOLERANCE = 5e-2
 
 
