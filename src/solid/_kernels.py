@@ -784,9 +784,13 @@ def transfer_history(old_i, old_j, old_fs, old_mr, new_i, new_j, new_fs, new_mr)
 
 
 @njit(cache=True, inline="always")
-def contact_law(delta, gn, gs, dw, fs, mr, r_eff, dt, kn, ks, mu, eta_n, eta_s, k_roll, mu_roll):
+def contact_law(
+    delta, gn, gs, dw, fs, mr, r_eff, dt, kn, ks, inv_ks, mu, eta_n, eta_s, k_roll, inv_k_roll,
+    mu_roll,
+):  # fmt: skip
     """Contact forces for overlap ``delta > 0`` [m] (see module docstring).
 
+    ``inv_ks`` and ``inv_k_roll`` are ``1/ks`` and ``1/k_roll`` (0 where the spring is 0).
     Returns (fn_total, fs_total, m_roll, fs_stored, dissipated [J]).
     """
     fn_el = -kn * delta
@@ -800,14 +804,14 @@ def contact_law(delta, gn, gs, dw, fs, mr, r_eff, dt, kn, ks, mu, eta_n, eta_s, 
         fs_tot = fmax if fs_tot > 0.0 else -fmax
         fs = fs_tot
     if ks > 0.0:
-        e_diss += fs_tot * gs * dt - 0.5 * (fs * fs - fs_old * fs_old) / ks
+        e_diss += fs_tot * gs * dt - 0.5 * (fs * fs - fs_old * fs_old) * inv_ks
     if k_roll > 0.0:
         mr_old = mr
         mr = mr + k_roll * dw * dt
         cap = mu_roll * r_eff * kn * delta
         if abs(mr) > cap:
             mr = cap if mr > 0.0 else -cap
-        e_diss += mr * dw * dt - 0.5 * (mr * mr - mr_old * mr_old) / k_roll
+        e_diss += mr * dw * dt - 0.5 * (mr * mr - mr_old * mr_old) * inv_k_roll
     return fn, fs_tot, mr, fs, e_diss
 
 
@@ -820,6 +824,8 @@ def _contact_block(
     kn, ks, mu, eta_n, eta_s, k_roll, mu_roll = (
         params[0], params[1], params[2], params[3], params[4], params[5], params[6],
     )  # fmt: skip
+    inv_ks = 1.0 / ks if ks > 0.0 else 0.0
+    inv_k_roll = 1.0 / k_roll if k_roll > 0.0 else 0.0
     e_diss = 0.0
     for c in range(blk * BLOCK, min(nc, (blk + 1) * BLOCK)):
         b = cbond[c]
@@ -830,10 +836,8 @@ def _contact_block(
         d2 = dx * dx + dy * dy
         rsum = radius[i] + radius[j]
         if (b >= 0 and bond_state[b] != SEPARATED) or d2 >= rsum * rsum:
-            if ks > 0.0:
-                e_diss += 0.5 * c_fs[c] * c_fs[c] / ks  # stored shear lost on opening
-            if k_roll > 0.0:
-                e_diss += 0.5 * c_mr[c] * c_mr[c] / k_roll
+            # stored shear and rolling energy lost on opening
+            e_diss += 0.5 * (c_fs[c] * c_fs[c] * inv_ks + c_mr[c] * c_mr[c] * inv_k_roll)
             c_fs[c] = 0.0
             c_mr[c] = 0.0
             c_out[c, 0] = 0.0
@@ -847,7 +851,8 @@ def _contact_block(
         ny = dy * inv_d
         sx = -ny
         sy = nx
-        ai = d * radius[i] / rsum
+        inv_rsum = 1.0 / rsum
+        ai = d * radius[i] * inv_rsum
         aj = d - ai
         gx = velocity[j, 0] - velocity[i, 0]
         gy = velocity[j, 1] - velocity[i, 1]
@@ -859,10 +864,10 @@ def _contact_block(
             dw = spin[j] - spin[i]
         gn = gx * nx + gy * ny
         gs = gx * sx + gy * sy
-        r_eff = radius[i] * radius[j] / rsum
+        r_eff = radius[i] * radius[j] * inv_rsum
         fn, fs_tot, mr, fs, e = contact_law(
-            rsum - d, gn, gs, dw, c_fs[c], c_mr[c], r_eff, dt, kn, ks, mu, eta_n, eta_s,
-            k_roll, mu_roll,
+            rsum - d, gn, gs, dw, c_fs[c], c_mr[c], r_eff, dt, kn, ks, inv_ks, mu, eta_n, eta_s,
+            k_roll, inv_k_roll, mu_roll,
         )  # fmt: skip
         e_diss += e
         c_fs[c] = fs
