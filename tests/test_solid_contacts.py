@@ -86,7 +86,8 @@ def test_contact_forces_equal_opposite_capped_and_only_on_overlap(seed, phi, zet
     assert np.all(np.abs(fs) <= cap * (1 + 1e-12) + 1e-12 * scale)
     roll = np.abs(c.rolling_moment)
     r_eff = rad[c.i] * rad[c.j] / (rad[c.i] + rad[c.j])
-    assert np.all(roll <= 0.1 * r_eff * law.normal_stiffness * np.maximum(delta, 0) + 1e-300)
+    roll_cap = 0.1 * r_eff * law.normal_stiffness * np.maximum(delta, 0)
+    assert np.all(roll <= roll_cap * (1 + 1e-12) + 1e-300)
 
 
 def test_history_survives_a_rebuild():
