@@ -127,7 +127,7 @@ class BlockCavingConfig:
     particles_per_grain: float = 40.0
     convexity: float = 0.3
     min_grain_particles: int = 6
-    door_width: float = 5.0
+    door_width: float = 4.5
     density: float = 2600.0
     thickness: float = 1e-2
     contact_stiffness: float = 2e5
@@ -441,97 +441,14 @@ def make_model(scene: Scene, density_factor: float = 1.0) -> solid.LatticeModel:
 
 
 def remove_particles(model: solid.LatticeModel, keep: np.ndarray) -> solid.LatticeModel:
-    """A copy of ``model`` holding only the particles ``keep`` (bool mask), same time and step.
+    """Take the particles outside ``keep`` (bool mask) out of ``model``, in place; return it.
 
-    Bonds with both ends kept keep their state and forces; the others are dropped (callers
-    remove whole intact-bond fragments, so only separated bonds are cut). Contact shear and
-    rolling history of the kept pairs is carried over (through ``model.contacts`` and
-    ``invalidate()``), and so is the disk-wall shear history. The step is kept unless the
-    smaller model's limit is lower.
-
-    Notes
-    -----
-    ``solid`` has no public way to remove particles; the disk-wall shear history lives in the
-    private ``LatticeModel._wall_fs`` (n, n_walls) and is copied from there when present.
+    `solid.LatticeModel.remove_particles` keeps the bonds, contacts and wall contacts of the
+    kept particles with their state and history (callers remove whole intact-bond fragments,
+    so only separated bonds are cut).
     """
-    keep = np.asarray(keep, dtype=bool)
-    p, b = model.particles, model.bonds
-    new_of_old = np.full(p.n, -1, dtype=np.int64)
-    new_of_old[keep] = np.arange(int(keep.sum()))
-    particles = p.permuted(np.flatnonzero(keep))
-    kb = keep[b.i] & keep[b.j]
-    bonds = solid.Bonds(
-        i=new_of_old[b.i[kb]].astype(np.int32),
-        j=new_of_old[b.j[kb]].astype(np.int32),
-        bond_class=b.bond_class[kb].copy(),
-        force=b.force[kb].copy(),
-        moment=b.moment[kb].copy(),
-        state=b.state[kb].copy(),
-        mode=b.mode[kb].copy(),
-        time_yield=b.time_yield[kb].copy(),
-        time_separation=b.time_separation[kb].copy(),
-    )
-    try:
-        new = solid.LatticeModel(
-            particles,
-            bonds,
-            model.classes,
-            rotation=model.rotation,
-            viscosity=model.viscosity,
-            gravity=model.gravity,
-            local_damping=model.local_damping,
-            time_step=model.time_step,
-            contact_law=model.contact_law,
-            walls=model.walls,
-            wall_law=model.wall_law,
-            skin=model.skin,
-            parallel=model.parallel,
-            time=model.time,
-            step_count=model.step_count,
-            check_interval=model.check_interval,
-        )
-    except solid.UnstableTimeStep:
-        new = solid.LatticeModel(
-            particles,
-            bonds,
-            model.classes,
-            rotation=model.rotation,
-            viscosity=model.viscosity,
-            gravity=model.gravity,
-            local_damping=model.local_damping,
-            contact_law=model.contact_law,
-            walls=model.walls,
-            wall_law=model.wall_law,
-            skin=model.skin,
-            parallel=model.parallel,
-            time=model.time,
-            step_count=model.step_count,
-            check_interval=model.check_interval,
-        )
-    c = model.contacts
-    if c.n:
-        kc = keep[c.i] & keep[c.j]
-        ci = new_of_old[c.i[kc]].astype(np.int32)
-        cj = new_of_old[c.j[kc]].astype(np.int32)
-        prev = solid.ContactState(
-            i=ci,
-            j=cj,
-            bond=np.full(ci.size, -1, np.int64),
-            shear_force=c.shear_force[kc].copy(),
-            rolling_moment=c.rolling_moment[kc].copy(),
-            out=np.zeros((ci.size, 4)),
-            offsets=np.zeros(particles.n + 1, np.int64),
-            entries=np.zeros(0, np.int32),
-            reference_position=particles.position.copy(),
-            energy_blocks=np.zeros((1, 1)),
-        )
-        new.contacts = prev  # used as the history source of the rebuild in invalidate/prime
-    old_fs = getattr(model, "_wall_fs", None)
-    if old_fs is not None and old_fs.shape[0] == p.n and hasattr(new, "_wall_fs"):
-        new._wall_fs[:] = old_fs[keep]
-    new.contact_rebuilds = getattr(model, "contact_rebuilds", 0)
-    new.invalidate()
-    return new
+    model.remove_particles(np.flatnonzero(~np.asarray(keep, dtype=bool)))
+    return model
 
 
 def _removable(model, grain_diameter: float, depth: float) -> np.ndarray:
