@@ -786,16 +786,16 @@ def transfer_history(old_i, old_j, old_fs, old_mr, new_i, new_j, new_fs, new_mr)
 @njit(cache=True, inline="always")
 def contact_law(
     delta, gn, gs, dw, fs, mr, r_eff, dt, kn, ks, inv_ks, mu, eta_n, eta_s, k_roll, inv_k_roll,
-    mu_roll,
+    mu_roll, track,
 ):  # fmt: skip
     """Contact forces for overlap ``delta > 0`` [m] (see module docstring).
 
     ``inv_ks`` and ``inv_k_roll`` are ``1/ks`` and ``1/k_roll`` (0 where the spring is 0).
-    Returns (fn_total, fs_total, m_roll, fs_stored, dissipated [J]).
+    Returns (fn_total, fs_total, m_roll, fs_stored, dissipated [J]); the dissipation is only
+    formed when ``track``.
     """
     fn_el = -kn * delta
     fn = fn_el + eta_n * gn
-    e_diss = (fn - fn_el) * gn * dt
     fs_old = fs
     fs = fs + ks * gs * dt
     fmax = mu * kn * delta
@@ -803,7 +803,9 @@ def contact_law(
     if abs(fs_tot) > fmax:
         fs_tot = fmax if fs_tot > 0.0 else -fmax
         fs = fs_tot
-    if ks > 0.0:
+    e_diss = 0.0
+    if track:
+        e_diss = (fn - fn_el) * gn * dt
         e_diss += fs_tot * gs * dt - 0.5 * (fs * fs - fs_old * fs_old) * inv_ks
     if k_roll > 0.0:
         mr_old = mr
@@ -811,14 +813,15 @@ def contact_law(
         cap = mu_roll * r_eff * kn * delta
         if abs(mr) > cap:
             mr = cap if mr > 0.0 else -cap
-        e_diss += mr * dw * dt - 0.5 * (mr * mr - mr_old * mr_old) * inv_k_roll
+        if track:
+            e_diss += mr * dw * dt - 0.5 * (mr * mr - mr_old * mr_old) * inv_k_roll
     return fn, fs_tot, mr, fs, e_diss
 
 
 @njit(cache=True)
 def _contact_block(
     blk, dt, position, velocity, spin, radius, ci, cj, cbond, bond_state, c_fs, c_mr,
-    params, rotation, c_out, energy_blocks,
+    params, rotation, c_out, energy_blocks, track,
 ):  # fmt: skip
     nc = ci.shape[0]
     kn, ks, mu, eta_n, eta_s, k_roll, mu_roll = (
@@ -867,7 +870,7 @@ def _contact_block(
         r_eff = radius[i] * radius[j] * inv_rsum
         fn, fs_tot, mr, fs, e = contact_law(
             rsum - d, gn, gs, dw, c_fs[c], c_mr[c], r_eff, dt, kn, ks, inv_ks, mu, eta_n, eta_s,
-            k_roll, inv_k_roll, mu_roll,
+            k_roll, inv_k_roll, mu_roll, track,
         )  # fmt: skip
         e_diss += e
         c_fs[c] = fs
@@ -882,23 +885,24 @@ def _contact_block(
 @njit(cache=True, parallel=True)
 def contact_pass(
     dt, position, velocity, spin, radius, ci, cj, cbond, bond_state, c_fs, c_mr, params,
-    rotation, c_out, energy_blocks, parallel,
+    rotation, c_out, energy_blocks, parallel, track,
 ):  # fmt: skip
     """Contact forces of every Verlet pair into ``c_out`` rows (Fx, Fy, torque_i, torque_j).
 
-    ``energy_blocks[k, 0]`` receives the energy dissipated in block k this step [J].
+    ``energy_blocks[k, 0]`` receives the energy dissipated in block k this step [J] (formed
+    only when ``track``).
     """
     if parallel:
         for blk in prange((ci.shape[0] + BLOCK - 1) // BLOCK):
             _contact_block(
                 blk, dt, position, velocity, spin, radius, ci, cj, cbond, bond_state, c_fs, c_mr,
-                params, rotation, c_out, energy_blocks,
+                params, rotation, c_out, energy_blocks, track,
             )  # fmt: skip
     else:
         for blk in range((ci.shape[0] + BLOCK - 1) // BLOCK):
             _contact_block(
                 blk, dt, position, velocity, spin, radius, ci, cj, cbond, bond_state, c_fs, c_mr,
-                params, rotation, c_out, energy_blocks,
+                params, rotation, c_out, energy_blocks, track,
             )  # fmt: skip
 
 
@@ -1233,7 +1237,7 @@ def advance(
         if has_contacts:
             contact_pass(
                 dt, position, velocity, spin, radius, c_i, c_j, c_bond, state, c_fs, c_mr,
-                c_params, rotation, c_out, contact_energy_blocks, parallel,
+                c_params, rotation, c_out, contact_energy_blocks, parallel, track_energy,
             )  # fmt: skip
         if has_walls:
             wall_pass(

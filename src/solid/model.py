@@ -360,7 +360,7 @@ class LatticeModel:
         _kernels.contact_pass(
             0.0, p.position, p.velocity, p.spin, p.radius, c.i, c.j, c.bond, self.bonds.state,
             c.shear_force, c.rolling_moment, self._c_params, self.rotation, c.out,
-            c.energy_blocks, self._use_parallel(),
+            c.energy_blocks, self._use_parallel(), self.track_energy,
         )  # fmt: skip
         self.contacts = c
         self.contact_rebuilds = getattr(self, "contact_rebuilds", 0) + 1
