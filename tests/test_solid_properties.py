@@ -417,3 +417,9 @@ def test_bad_parameters_name_the_parameter_and_range():
     model, _ = _lattice_model(0)
     with pytest.raises(ValueError, match="local_damping"):
         solid.LatticeModel(model.particles, model.bonds, model.classes, local_damping=1.0)
+    with pytest.raises(ValueError, match="gravity must be two finite numbers"):
+        solid.LatticeModel(model.particles, model.bonds, model.classes, gravity=(0.0, np.nan))
+    with pytest.raises(ValueError, match="wall velocity must be two finite numbers"):
+        solid.Wall((0.0, 0.0), (1.0, 0.0), velocity=(np.inf, 0.0))
+    with pytest.raises(ValueError, match="remove_at must be >= 0"):
+        solid.Wall((0.0, 0.0), (1.0, 0.0), remove_at=-1.0)

@@ -132,6 +132,12 @@ class Wall:
     remove_at: float = np.inf
 
     def __post_init__(self):
+        for name in ("start", "end", "velocity"):
+            v = np.asarray(getattr(self, name), dtype=float)
+            if v.shape != (2,) or not np.all(np.isfinite(v)):
+                raise ValueError(
+                    f"wall {name} must be two finite numbers, got {getattr(self, name)!r}"
+                )
         if np.allclose(self.start, self.end):
             raise ValueError(f"wall start and end coincide: {self.start}")
         if not self.remove_at >= 0:

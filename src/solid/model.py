@@ -141,6 +141,9 @@ class LatticeModel:
             raise ValueError(f"local_damping must be in [0, 1), got {self.local_damping!r}")
         if int(self.check_interval) < 1:
             raise ValueError(f"check_interval must be >= 1, got {self.check_interval!r}")
+        g = np.asarray(self.gravity, dtype=float)
+        if g.shape != (2,) or not np.all(np.isfinite(g)):
+            raise ValueError(f"gravity must be two finite numbers [m/s^2], got {self.gravity!r}")
         nb = self.bonds.n
         if nb and (
             self.bonds.i.max() >= self.particles.n or self.bonds.j.max() >= self.particles.n
