@@ -254,3 +254,34 @@ def test_remove_particles_keeps_the_rest_and_books_the_energy():
     k = b.contacts
     held = (k.bond >= 0) & (b.bonds.state[np.maximum(k.bond, 0)] != solid.SEPARATED)
     assert np.all(k.out[held] == 0.0)
+
+
+def test_near_wall_flags_change_nothing():
+    """Skipping disks far from every wall gives bitwise the same run as checking all."""
+    pk = geometry.triangular_lattice(12, 6, 0.01, origin=(0.02, 0.05))
+    law = solid.ContactLaw(1e5, 5e4, 30.0, 0.05, 0.05)
+
+    def run(check_all):
+        m = _loose(
+            pk.positions,
+            pk.radii,
+            law,
+            gravity=(0.0, -9.81),
+            walls=[
+                solid.Wall((0.0, 0.0), (0.3, 0.0)),
+                solid.Wall((0.0, 0.0), (0.0, 0.3)),
+                solid.Wall((0.3, 0.0), (0.3, 0.3)),
+            ],
+        )
+        if check_all:
+            m._update_wall_near = lambda: m._wall_near.fill(1)
+            m._wall_near.fill(1)
+        m.step(3000)
+        return m
+
+    a, b = run(False), run(True)
+    assert a.contact_rebuilds > 3  # the disks fell onto the floor: lists and flags renewed
+    assert np.count_nonzero(a._wall_near) < a.particles.n  # some disks were skipped
+    assert a.particles.position[:, 1].min() < 0.0101  # they reached the floor
+    np.testing.assert_array_equal(a.particles.position, b.particles.position)
+    np.testing.assert_array_equal(a._wall_fs, b._wall_fs)

@@ -909,7 +909,7 @@ def contact_pass(
 @njit(cache=True)
 def _wall_block(
     blk, dt, position, velocity, spin, radius, wall_p0, wall_p1, wall_velocity, wall_active,
-    wall_fs, params, rotation, wall_out, energy_blocks,
+    wall_fs, params, rotation, wall_out, energy_blocks, near,
 ):  # fmt: skip
     kn, ks, mu, eta_n, eta_s = params[0], params[1], params[2], params[3], params[4]
     n = position.shape[0]
@@ -917,6 +917,11 @@ def _wall_block(
     e_work = 0.0
     e_diss = 0.0
     for p in range(blk * BLOCK, min(n, (blk + 1) * BLOCK)):
+        if not near[p]:  # farther than r + skin from every wall at the last list build
+            wall_out[p, 0] = 0.0
+            wall_out[p, 1] = 0.0
+            wall_out[p, 2] = 0.0
+            continue
         fx = 0.0
         fy = 0.0
         tq = 0.0
@@ -994,7 +999,7 @@ def _wall_block(
 @njit(cache=True, parallel=True)
 def wall_pass(
     dt, position, velocity, spin, radius, wall_p0, wall_p1, wall_velocity, wall_active,
-    wall_fs, params, rotation, wall_out, energy_blocks, parallel,
+    wall_fs, params, rotation, wall_out, energy_blocks, parallel, near,
 ):  # fmt: skip
     """Move the walls by ``dt``, then disk-wall forces into ``wall_out[p] = (Fx, Fy, torque)``.
 
@@ -1013,14 +1018,37 @@ def wall_pass(
         for blk in prange(nblocks):
             _wall_block(
                 blk, dt, position, velocity, spin, radius, wall_p0, wall_p1, wall_velocity,
-                wall_active, wall_fs, params, rotation, wall_out, energy_blocks,
+                wall_active, wall_fs, params, rotation, wall_out, energy_blocks, near,
             )  # fmt: skip
     else:
         for blk in range(nblocks):
             _wall_block(
                 blk, dt, position, velocity, spin, radius, wall_p0, wall_p1, wall_velocity,
-                wall_active, wall_fs, params, rotation, wall_out, energy_blocks,
+                wall_active, wall_fs, params, rotation, wall_out, energy_blocks, near,
             )  # fmt: skip
+
+
+@njit(cache=True)
+def near_walls(position, radius, reach, wall_p0, wall_p1, wall_active, near):
+    """Flag the disks closer than ``radius + reach`` [m] to any active wall (``near[p] = 1``)."""
+    for p in range(position.shape[0]):
+        near[p] = 0
+        for w in range(wall_p0.shape[0]):
+            if not wall_active[w]:
+                continue
+            ex = wall_p1[w, 0] - wall_p0[w, 0]
+            ey = wall_p1[w, 1] - wall_p0[w, 1]
+            rx = position[p, 0] - wall_p0[w, 0]
+            ry = position[p, 1] - wall_p0[w, 1]
+            el2 = ex * ex + ey * ey
+            u = (rx * ex + ry * ey) / el2 if el2 > 0.0 else 0.0
+            u = min(max(u, 0.0), 1.0)
+            qx = rx - u * ex
+            qy = ry - u * ey
+            lim = radius[p] + reach
+            if qx * qx + qy * qy < lim * lim:
+                near[p] = 1
+                break
 
 
 @njit(cache=True)
@@ -1180,6 +1208,7 @@ def advance(
     wall_energy,
     vis_prev,
     initial_step,
+    wall_near,
 ):
     """Run up to ``n_steps`` leapfrog steps from ``time`` [s].
 
@@ -1243,6 +1272,7 @@ def advance(
             wall_pass(
                 dt, position, velocity, spin, radius, wall_p0, wall_p1, wall_velocity,
                 wall_active, wall_fs, w_params, rotation, wall_out, wall_energy, parallel,
+                wall_near,
             )  # fmt: skip
         done += 1
         if track_energy:

@@ -174,6 +174,7 @@ class LatticeModel:
         self._wall_active = np.array([w.remove_at > self.time for w in self.walls], dtype=bool)
         self._wall_fs = np.zeros((n if nw else 0, nw))
         self._wall_out = np.zeros((n if nw else 1, 3))
+        self._wall_near = np.ones(n if nw else 1, dtype=np.uint8)
         self._w_params = (self.wall_law or self.contact_law or ContactLaw(1.0, 0.0)).params()
         self._c_params = (self.contact_law or ContactLaw(1.0, 0.0)).params()
         self.contacts = ContactState.empty(n)
@@ -352,7 +353,7 @@ class LatticeModel:
             _kernels.wall_pass(
                 0.0, p.position, p.velocity, p.spin, p.radius, self._wall_p0, self._wall_p1,
                 self._wall_v, self._wall_active, self._wall_fs, self._w_params, self.rotation,
-                self._wall_out, self._wall_energy, False,
+                self._wall_out, self._wall_energy, False, self._wall_near,
             )  # fmt: skip
         self._primed = True
 
@@ -367,6 +368,24 @@ class LatticeModel:
         )  # fmt: skip
         self.contacts = c
         self.contact_rebuilds = getattr(self, "contact_rebuilds", 0) + 1
+        if self.walls:
+            self._update_wall_near()
+
+    def _update_wall_near(self) -> None:
+        """Flag the disks that may touch a wall before the next Verlet-list build.
+
+        Between builds no disk moves more than 0.4 skin, so a disk farther than ``r + skin``
+        from every static wall cannot reach one. Without contacts (no rebuilds) or with a
+        moving wall every disk is checked every step.
+        """
+        p = self.particles
+        if self.contact_law is None or np.any(self._wall_v != 0.0):
+            self._wall_near[:] = 1
+            return
+        _kernels.near_walls(
+            p.position, p.radius, float(self.skin), self._wall_p0, self._wall_p1,
+            self._wall_active, self._wall_near,
+        )  # fmt: skip
 
     def _use_parallel(self) -> bool:
         if self.parallel is None:
@@ -398,7 +417,7 @@ class LatticeModel:
             k.reference_position if has_contacts else p.position, (0.4 * self.skin) ** 2,
             bool(self.walls), self._wall_p0, self._wall_p1, self._wall_v, self._wall_active,
             self._wall_fs, self._w_params, self._wall_out, self._wall_energy, self._vis_prev,
-            self.step_count == 0,
+            self.step_count == 0, self._wall_near,
         )  # fmt: skip
         self.step_count += done
         if rebuild:
@@ -564,6 +583,7 @@ class LatticeModel:
         if self._wall_fs.shape[0]:
             self._wall_fs = self._wall_fs[keep].copy()
             self._wall_out = self._wall_out[keep].copy()
+            self._wall_near = self._wall_near[keep].copy()
         if hasattr(self, "order"):
             self.order = self.order[keep]
         vis_prev = self._vis_prev
@@ -589,6 +609,7 @@ class LatticeModel:
         self.bonds = self.bonds.renumbered(inverse)
         if self._wall_fs.shape[0]:
             self._wall_fs = self._wall_fs[perm].copy()
+            self._wall_near = self._wall_near[perm].copy()
         if self.contacts.n:
             old = self.contacts
             a, b = inverse[old.i], inverse[old.j]
