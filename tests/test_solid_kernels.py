@@ -7,7 +7,6 @@ from solid_reference import reference_bond_pass
 
 import geometry
 import solid
-from solid import _kernels
 
 
 def _random_model(seed, nx=6, ny=5, rotation=True):
@@ -57,45 +56,10 @@ def _random_model(seed, nx=6, ny=5, rotation=True):
     return model
 
 
-def _bond_pass(model, dt, viscous=True):
-    p, b, c = model.particles, model.bonds, model.classes
-    out = np.zeros((b.n, 4))
-    blocks = np.zeros((max(1, -(-b.n // _kernels.BLOCK)), 3))
-    _kernels.bond_pass(
-        0.5,
-        dt,
-        p.position,
-        p.velocity,
-        p.spin,
-        p.radius,
-        b.i,
-        b.j,
-        b.bond_class,
-        b.force,
-        b.moment,
-        b.state,
-        b.mode,
-        b.time_yield,
-        b.time_separation,
-        c.kn,
-        c.ks,
-        c.kr,
-        c.eta_n,
-        c.eta_s,
-        c.eta_r,
-        c.tensile_strength,
-        c.cohesion,
-        c.tan_phi,
-        c.alpha,
-        model.rotation,
-        viscous,
-        out,
-        blocks,
-        np.zeros((0, 3)),
-        False,
-        True,
-    )
-    return out, blocks
+def _bond_pass(model, dt):
+    model.time = 0.5
+    out = model._bond_pass(dt, parallel=True)
+    return out, model._bond_blocks
 
 
 @pytest.mark.parametrize("rotation", [True, False])

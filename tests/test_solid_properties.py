@@ -231,46 +231,12 @@ def test_newtons_third_law(seed, rotation):
         jitter=2e-4,
         strengths=dict(tensile_strength=60.0, cohesion=80.0, moment_factor=0.5),
     )
-    b, p, c = model.bonds, model.particles, model.classes
+    b, p = model.bonds, model.particles
     b.force[:] = rng.normal(scale=40.0, size=(b.n, 2))
     b.moment[:] = rng.normal(scale=0.3, size=b.n)
     p.velocity[:] = rng.normal(scale=0.3, size=(p.n, 2))
     p.spin[:] = rng.normal(scale=30.0, size=p.n)
-    out = np.zeros((b.n, 4))
-    _kernels.bond_pass(
-        0.0,
-        1e-5,
-        p.position,
-        p.velocity,
-        p.spin,
-        p.radius,
-        b.i,
-        b.j,
-        b.bond_class,
-        b.force,
-        b.moment,
-        b.state,
-        b.mode,
-        b.time_yield,
-        b.time_separation,
-        c.kn,
-        c.ks,
-        c.kr,
-        c.eta_n,
-        c.eta_s,
-        c.eta_r,
-        c.tensile_strength,
-        c.cohesion,
-        c.tan_phi,
-        c.alpha,
-        rotation,
-        True,
-        out,
-        np.zeros((1, 3)),
-        np.zeros((0, 3)),
-        False,
-        False,
-    )
+    out = model._bond_pass(1e-5)
     f, t = _gather(model, out)
     scale = np.abs(out).max() * b.n
     assert np.abs(f.sum(axis=0)).max() <= 1e-13 * scale

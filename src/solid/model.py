@@ -334,17 +334,11 @@ class LatticeModel:
         (``invalidate()``): yields a pre-stress beyond strength at once and sets the viscous
         forces from the current velocities.
         """
-        p, b, c = self.particles, self.bonds, self.classes
+        p = self.particles
         if self.step_count == 0:
             # velocities or holds set after construction count in the initial energy
             self._initial_energy = self._mechanical_energy_now()
-        _kernels.bond_pass(
-            self.time, 0.0, p.position, p.velocity, p.spin, p.radius, b.i, b.j, b.bond_class,
-            b.force, b.moment, b.state, b.mode, b.time_yield, b.time_separation, c.kn, c.ks,
-            c.kr, c.eta_n, c.eta_s, c.eta_r, c.tensile_strength, c.cohesion, c.tan_phi,
-            c.alpha, self.rotation, self.viscous, self._out, self._bond_blocks, self._vis_prev,
-            self.track_energy and self.viscous, False,
-        )  # fmt: skip
+        self._bond_pass(0.0)
         if self.track_energy:
             self._energy[4] += float(self._bond_blocks[:, 2].sum())
         if self.contact_law is not None:
@@ -356,6 +350,22 @@ class LatticeModel:
                 self._wall_out, self._wall_energy, False, self._wall_near,
             )  # fmt: skip
         self._primed = True
+
+    def _bond_pass(self, dt: float, parallel: bool = False) -> np.ndarray:
+        """One bond pass at the current time with increment ``dt`` [s]; returns ``_out``.
+
+        Updates the stored bond forces and states and writes the per-bond force and torques
+        (``Fx, Fy, torque_i, torque_j`` of the force on i) to ``self._out``.
+        """
+        p, b, c = self.particles, self.bonds, self.classes
+        _kernels.bond_pass(
+            self.time, dt, p.position, p.velocity, p.spin, p.radius, b.i, b.j, b.bond_class,
+            b.force, b.moment, b.state, b.mode, b.time_yield, b.time_separation, c.kn, c.ks,
+            c.kr, c.eta_n, c.eta_s, c.eta_r, c.tensile_strength, c.cohesion, c.tan_phi,
+            c.alpha, self.rotation, self.viscous, self._out, self._bond_blocks, self._vis_prev,
+            self.track_energy and self.viscous, parallel,
+        )  # fmt: skip
+        return self._out
 
     def _rebuild_contacts(self) -> None:
         """Rebuild the Verlet list (history kept) and form its forces at the current time."""
