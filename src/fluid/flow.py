@@ -443,92 +443,39 @@ class DarcyFlow:
         )
 
     # ----------------------------------------------------------------- schemes
-    @_serial_if_small
     def _explicit_substep(self, h: float, t_new: float | None) -> None:
-        op = self.operator
-        kind, bulk, pref, gamma = self._eos
-        p_new = np.empty_like(self._pressure)
-        d_in = np.empty_like(self._pressure)
-        q = self._inflow_vector(self.time)
-        if kind == _kernels.LIQUID:
-            _kernels.explicit_liquid(
-                op.indptr,
-                op.neighbours,
-                op.conductance,
-                self._pressure,
-                self._storage_liquid(),
-                q,
-                self._state,
-                h,
-                p_new,
-                d_in,
-            )
-        else:
-            r = np.empty_like(self._pressure)
-            _kernels.fill_rel_density(self._pressure, *self._eos, r)
-            _kernels.explicit_gas(
-                op.indptr,
-                op.neighbours,
-                op.conductance,
-                self._pressure,
-                r,
-                self._volume,
-                q,
-                self._state,
-                bulk,
-                pref,
-                gamma,
-                h,
-                p_new,
-                d_in,
-            )
-            if not np.all(np.isfinite(p_new[self._free])):
-                raise RuntimeError(f"explicit gas step h = {h:.6g} s emptied a node (mass <= 0)")
-        t1 = self.time + h if t_new is None else t_new
-        self._finish_substep(t1, p_new, h * float(np.sum(d_in)), h * float(np.sum(q)))
+        self._pointwise_substep(h, t_new, diagonal=False)
+
+    def _diagonal_substep(self, h: float, t_new: float | None) -> None:
+        self._pointwise_substep(h, t_new, diagonal=True)
 
     @_serial_if_small
-    def _diagonal_substep(self, h: float, t_new: float | None) -> None:
+    def _pointwise_substep(self, h: float, t_new: float | None, diagonal: bool) -> None:
+        """One explicit (inflow at t) or diagonal (own node implicit, inflow at t + h) substep."""
         op = self.operator
         kind, bulk, pref, gamma = self._eos
         p_new = np.empty_like(self._pressure)
         d_in = np.empty_like(self._pressure)
-        q = self._inflow_vector(self.time + h)
+        q = self._inflow_vector(self.time + h if diagonal else self.time)
         if kind == _kernels.LIQUID:
-            _kernels.diagonal_liquid(
-                op.indptr,
-                op.neighbours,
-                op.conductance,
-                self._pressure,
-                self._storage_liquid(),
-                q,
-                self._state,
-                h,
-                p_new,
-                d_in,
-            )
+            liquid = _kernels.diagonal_liquid if diagonal else _kernels.explicit_liquid
+            liquid(
+                op.indptr, op.neighbours, op.conductance, self._pressure,
+                self._storage_liquid(), q, self._state, h, p_new, d_in,
+            )  # fmt: skip
         else:
             r = np.empty_like(self._pressure)
             _kernels.fill_rel_density(self._pressure, *self._eos, r)
-            _kernels.diagonal_gas(
-                op.indptr,
-                op.neighbours,
-                op.conductance,
-                self._pressure,
-                r,
-                self._volume,
-                q,
-                self._state,
-                bulk,
-                pref,
-                gamma,
-                h,
-                self.scheme.tol,
-                p_new,
-                d_in,
-            )
+            args = (op.indptr, op.neighbours, op.conductance, self._pressure, r, self._volume,
+                    q, self._state, bulk, pref, gamma, h)  # fmt: skip
+            if diagonal:
+                _kernels.diagonal_gas(*args, self.scheme.tol, p_new, d_in)
+            else:
+                _kernels.explicit_gas(*args, p_new, d_in)
             if not np.all(np.isfinite(p_new[self._free])):
-                raise RuntimeError(f"diagonal gas step h = {h:.6g} s: a node's Newton solve failed")
+                what = "a node's Newton solve failed" if diagonal else "emptied a node (mass <= 0)"
+                name = "diagonal" if diagonal else "explicit"
+                raise RuntimeError(f"{name} gas step h = {h:.6g} s: {what}")
         t1 = self.time + h if t_new is None else t_new
         self._finish_substep(t1, p_new, h * float(np.sum(d_in)), h * float(np.sum(q)))
 
