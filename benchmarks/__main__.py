@@ -1,8 +1,8 @@
-"""``python -m benchmarks [--quick] [--json PATH]``: run all benchmarks and print their tables."""
+"""``python -m particle_lattice.benchmarks [--quick] [--json PATH]``: run every benchmark."""
 
 import sys
 
-from coupling.cli import main
+from particle_lattice.coupling.cli import main
 
 if __name__ == "__main__":
     sys.exit(main(["bench", *sys.argv[1:]]))

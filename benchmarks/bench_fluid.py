@@ -21,7 +21,7 @@ all); the ``_step`` record uses `DarcyFlow` as a user would (one thread below 2e
 Full runs add the work-precision rows of `verification.darcy_transient_step` (kernel
 ``transient_<scheme>``, with ``error`` and ``h_m``, ``dt_s``).
 
-Targets (DESIGN / issue 3): at 1e4 nodes an explicit step under 1 ms and an implicit step with
+Targets (docs/fluid.md): at 1e4 nodes an explicit step under 1 ms and an implicit step with
 a reused factorisation under 10 ms; at 1e6 nodes the explicit operator above 5e7 sides/s on
 2 threads. For scale: an established pore-scale flow coupling spends 0.22 s per flow step at
 1e4 particles (3D).
@@ -35,8 +35,8 @@ import numba
 import numpy as np
 import scipy.sparse.linalg as spla
 
-import geometry
-from fluid import BACKWARD_EULER, DarcyFlow, Explicit, Liquid, PressureBC, _kernels
+from particle_lattice import geometry
+from particle_lattice.fluid import BACKWARD_EULER, DarcyFlow, Explicit, Liquid, PressureBC, _kernels
 
 WATER = Liquid(bulk_modulus=2.2e9, viscosity=1e-3)
 
@@ -151,7 +151,7 @@ def bench_size(n_nodes: int, threads: list[int], min_time: float) -> list[dict]:
 
 def work_precision_records() -> list[dict]:
     """The transient step case's speed-against-error rows as benchmark records."""
-    from verification import darcy_transient_step as case
+    from particle_lattice.verification import darcy_transient_step as case
 
     out = []
     for name, h, dt, err, wall in case.work_precision("full"):

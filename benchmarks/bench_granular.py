@@ -2,7 +2,7 @@
 
 What is measured
 ----------------
-``granular_contacts`` (issue 4 section 7), two cases:
+``granular_contacts``, two cases:
 
 - ``settled_pile``: a dense random packing (``geometry.random_packing``, radii 5-7.5 mm) in a
   closed box of four walls, no bonds, gravity on, frictional contact law (the block-caving
@@ -52,8 +52,8 @@ Targets (informational: printed as PASS/MISS, never asserted)
 For scale: the fastest established granular code measured on this 2-core machine reaches 1.8e7
 particle-steps/s on the same settled 2D pile with two processes (9.3e6 on one).
 
-Run with ``plm bench bench_granular [--quick]`` or ``python -m benchmarks.bench_granular
-[--quick]``.
+Run with ``plm bench bench_granular [--quick]`` or ``python -m
+particle_lattice.benchmarks.bench_granular [--quick]``.
 """
 
 from __future__ import annotations
@@ -64,9 +64,9 @@ import time
 
 import numpy as np
 
-import geometry
-import solid
-from benchmarks.bench_solid import _available_threads, _busy_seconds, _load_1min, model_nbytes
+from particle_lattice import geometry, solid
+
+from .bench_solid import _available_threads, _busy_seconds, _load_1min, model_nbytes
 
 FULL_SIZES = (10_000, 100_000)
 QUICK_SIZES = (10_000,)
@@ -122,7 +122,7 @@ def build_pile(n_particles: int, trapdoor: bool = False) -> solid.LatticeModel:
     ``FLOW_STEPS`` steps of discharge run before the model is returned.
     """
     pk, side = _packing(n_particles)
-    pk = geometry.Packing(pk.positions, pk.radii * 1.003)
+    pk = geometry.Packing(pk.position, pk.radius * 1.003)
     particles = solid.Particles.from_packing(pk, DENSITY, THICKNESS)
     bonds = solid.Bonds.from_pairs(np.zeros((0, 2), dtype=np.int64))
     classes = solid.BondClassTable.from_classes([solid.BondClass(KN, KS)])
@@ -141,7 +141,7 @@ def build_pile(n_particles: int, trapdoor: bool = False) -> solid.LatticeModel:
         classes,
         gravity=(0.0, -9.81),
         local_damping=0.7,
-        contact_law=_law(float(np.mean(pk.radii))),
+        contact_law=_law(float(np.mean(pk.radius))),
         walls=walls,
         skin=SKIN,
         parallel=True,
@@ -160,8 +160,8 @@ def build_fracture(n_particles: int) -> solid.LatticeModel:
     ny = max(2, n_particles // nx)
     r = 0.5 * (RADIUS_MIN + RADIUS_MAX)
     pk = geometry.triangular_lattice(nx, ny, r)
-    pos = pk.positions - pk.positions.min(axis=0) + r
-    pk = geometry.Packing(pos, pk.radii)
+    pos = pk.position - pk.position.min(axis=0) + r
+    pk = geometry.Packing(pos, pk.radius)
     m_pair = 0.5 * DENSITY * math.pi * r * r * THICKNESS
     bc = solid.BondClass.with_damping_ratio(
         KN,
@@ -169,8 +169,8 @@ def build_fracture(n_particles: int) -> solid.LatticeModel:
         0.0,
         0.05,
         m_pair,
-        tensile_strength=BOND_STRENGTH,
-        cohesion=BOND_STRENGTH,
+        tensile_force=BOND_STRENGTH,
+        cohesion_force=BOND_STRENGTH,
         friction_angle=FRICTION,
     )
     width = float(pos[:, 0].max() + r)

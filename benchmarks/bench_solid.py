@@ -47,11 +47,11 @@ Targets (informational: printed as PASS/MISS, never asserted in tests)
 
 For scale: the fastest established bonded-particle code measured on this 2-core machine reaches
 1.1e7 bond-updates/s on the same lattice; a kernel-only prototype of this step reached 9.6e7
-(DESIGN 2). Anything under 1.1e7 points to a structural fault (unsorted particles, per-step
-Python overhead, the tbb threading layer).
+(docs/design.md, architecture). Anything under 1.1e7 points to a structural fault (unsorted
+particles, per-step Python overhead, the tbb threading layer).
 
 Run with ``plm bench bench_solid [--quick] [--threads 1 2] [--json PATH]`` or
-``python -m benchmarks.bench_solid [--quick]``.
+``python -m particle_lattice.benchmarks.bench_solid [--quick]``.
 """
 
 from __future__ import annotations
@@ -63,8 +63,7 @@ import time
 
 import numpy as np
 
-import geometry
-import solid
+from particle_lattice import geometry, solid
 
 KERNEL = "solid_bonds"
 FULL_SIZES = (10_000, 100_000, 1_000_000)
@@ -73,7 +72,7 @@ FULL_MIN_WALL_S = 1.0  # each timed repeat lasts at least this long at full size
 QUICK_MIN_WALL_S = 0.1
 REPEATS = 3
 
-# Targets (DESIGN 2 / issue 2 section 6).
+# Targets (docs/design.md, performance facts).
 TARGET_BOND_UPDATES = {100_000: 6e7, 1_000_000: 4e7}  # 2 threads, rotation on [1/s]
 TARGET_THREADS = 2
 TARGET_BYTES_PER_PARTICLE = 500.0
@@ -155,7 +154,9 @@ def _collect_arrays(obj, seen: dict, depth: int = 0) -> None:
             _collect_arrays(item, seen, depth + 1)
         return
     attrs = getattr(obj, "__dict__", None)
-    if attrs is not None and type(obj).__module__.split(".")[0] in ("solid", "geometry"):
+    if attrs is not None and type(obj).__module__.startswith(
+        ("particle_lattice.solid", "particle_lattice.geometry")
+    ):
         for item in attrs.values():
             _collect_arrays(item, seen, depth + 1)
 

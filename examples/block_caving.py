@@ -1,4 +1,4 @@
-"""Block caving (issue 4 section 4, seed "Granular flow"): arching light grains, flowing heavy ones.
+"""Block caving (seed "Granular flow"): arching light grains, flowing heavy ones.
 
 A box of loose, randomly shaped macro-particles (grains of elemental disks, strong intra-grain
 bonds, no inter-grain bonds) settles under gravity on a closed trapdoor; at ``t0`` the door
@@ -44,13 +44,13 @@ def draw_state(ax, snapshot, scene, title: str, arch: dict | None = None, door_o
     from matplotlib.collections import EllipseCollection
 
     colours = _colours(scene.n_grains)
-    d = 2.0 * snapshot.radii
+    d = 2.0 * snapshot.radius
     coll = EllipseCollection(
         d,
         d,
         np.zeros_like(d),
         units="xy",
-        offsets=snapshot.positions,
+        offsets=snapshot.position,
         offset_transform=ax.transData,
         facecolors=colours[snapshot.grain],
         edgecolors="none",
@@ -203,7 +203,7 @@ def main(argv: list[str] | None = None) -> int:
     import numba
 
     numba.set_num_threads(max(1, min(args.threads, numba.config.NUMBA_NUM_THREADS)))
-    from coupling.scenes import block_caving as bc
+    from particle_lattice.coupling.scenes import block_caving as bc
 
     cfg = bc.BlockCavingConfig(n_particles=args.n)
     if args.seed is not None:

@@ -1,4 +1,4 @@
-"""Slow numpy reference of one bond pass (DESIGN 1.2), for testing the numba kernel."""
+"""Slow numpy reference of one bond pass (docs/design.md, bonds), for testing the numba kernel."""
 
 import numpy as np
 
@@ -44,9 +44,9 @@ def reference_bond_pass(
         alpha, tphi = table.alpha[k], table.tan_phi[k]
         if state[b] == INTACT:
             fe = fn + 2 * alpha / d * abs(m)
-            if fe > table.tensile_strength[k]:
+            if fe > table.tensile_force[k]:
                 state[b], mode[b] = YIELDED, 1
-            elif abs(fs) > table.cohesion[k] - tphi * fe:
+            elif abs(fs) > table.cohesion_force[k] - tphi * fe:
                 state[b], mode[b] = YIELDED, 2
         if state[b] == YIELDED:
             if fn >= 0:

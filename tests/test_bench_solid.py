@@ -6,7 +6,7 @@ import dataclasses
 
 import numpy as np
 
-from benchmarks import bench_solid
+from particle_lattice.benchmarks import bench_solid
 
 FIELDS = {
     "kernel",

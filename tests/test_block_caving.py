@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from coupling.scenes import block_caving as bc
+from particle_lattice.coupling.scenes import block_caving as bc
 
 TINY = bc.BlockCavingConfig(
     n_particles=400,
@@ -35,13 +35,13 @@ def test_scene_is_loose_grains_in_the_box(scene):
     assert 250 <= scene.n <= 600
     assert scene.n_grains >= 10
     # every disk lies inside the box and every bond joins two disks of the same grain
-    x, y = scene.positions[:, 0], scene.positions[:, 1]
-    assert np.all((x - scene.radii >= -1e-12) & (x + scene.radii <= scene.width + 1e-12))
-    assert np.all(y - scene.radii >= -1e-12)
+    x, y = scene.position[:, 0], scene.position[:, 1]
+    assert np.all((x - scene.radius >= -1e-12) & (x + scene.radius <= scene.width + 1e-12))
+    assert np.all(y - scene.radius >= -1e-12)
     assert np.all(scene.grain[scene.pairs[:, 0]] == scene.grain[scene.pairs[:, 1]])
     # loosening: no two disks of different grains touch (gap of about one disk)
-    d = np.linalg.norm(scene.positions[:, None, :] - scene.positions[None, :, :], axis=2)
-    touch = d < (scene.radii[:, None] + scene.radii[None, :]) * 1.001
+    d = np.linalg.norm(scene.position[:, None, :] - scene.position[None, :, :], axis=2)
+    touch = d < (scene.radius[:, None] + scene.radius[None, :]) * 1.001
     other = scene.grain[:, None] != scene.grain[None, :]
     assert not np.any(touch & other)
     x0, x1 = scene.door
@@ -51,7 +51,7 @@ def test_scene_is_loose_grains_in_the_box(scene):
 
 def test_same_seed_same_scene(scene):
     again = bc.build_scene(TINY)
-    assert np.array_equal(again.positions, scene.positions)
+    assert np.array_equal(again.position, scene.position)
     assert np.array_equal(again.grain, scene.grain)
 
 

@@ -3,7 +3,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from fluid import (
+from particle_lattice.fluid import (
     BACKWARD_EULER,
     CRANK_NICOLSON,
     BoreholePressure,
@@ -19,8 +19,8 @@ from fluid import (
     pore_volume,
     steady_pressure,
 )
-from fluid.reference import p1_steady, p1_transient_backward_euler
-from geometry import delaunay_mesh, triangular_lattice
+from particle_lattice.fluid.reference import p1_steady, p1_transient_backward_euler
+from particle_lattice.geometry import delaunay_mesh, triangular_lattice
 
 WATER = Liquid(bulk_modulus=2.0e9, viscosity=1.0e-3)
 GAS = IdealGas(viscosity=1.8e-5, gamma=1.0, reference_pressure=1.0e5)
@@ -30,7 +30,7 @@ GAS = IdealGas(viscosity=1.8e-5, gamma=1.0, reference_pressure=1.0e5)
 def mesh():
     rng = np.random.default_rng(1)
     pk = triangular_lattice(14, 12, 0.05)
-    return delaunay_mesh(pk.positions + rng.uniform(-0.01, 0.01, pk.positions.shape))
+    return delaunay_mesh(pk.position + rng.uniform(-0.01, 0.01, pk.position.shape))
 
 
 def _left_right(mesh):
@@ -371,7 +371,7 @@ def test_per_node_pressure_values_and_spectral_step(mesh):
 def test_serial_and_parallel_kernels_agree_bitwise():
     import numba
 
-    from fluid import _kernels
+    from particle_lattice.fluid import _kernels
 
     big = delaunay_mesh(triangular_lattice(150, 150, 0.05))
     assert big.n_nodes >= _kernels.PARALLEL_MIN_NODES

@@ -4,9 +4,9 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from fluid import flow_operator, stiffness_weights, triangle_gradients
-from fluid.reference import p1_stiffness
-from geometry import delaunay_mesh, remove_in_circles, triangular_lattice
+from particle_lattice.fluid import flow_operator, stiffness_weights, triangle_gradients
+from particle_lattice.fluid.reference import p1_stiffness
+from particle_lattice.geometry import delaunay_mesh, remove_in_circles, triangular_lattice
 
 
 def _mesh(seed, n=50):
@@ -97,7 +97,7 @@ def test_stiffness_weights_are_half_cotangents():
 def test_operator_equals_scikit_fem_p1_stiffness_with_hole():
     pk, _ = remove_in_circles(triangular_lattice(20, 20, 0.5), [[9.5, 8.0]], [3.0])
     rng = np.random.default_rng(5)
-    pos = pk.positions + rng.uniform(-0.1, 0.1, pk.positions.shape)
+    pos = pk.position + rng.uniform(-0.1, 0.1, pk.position.shape)
     mesh = delaunay_mesh(pos)
     k = 10 ** rng.uniform(-4, 4, mesh.n_triangles)
     a = p1_stiffness(mesh, k, thickness=0.5)

@@ -1,13 +1,13 @@
 import numpy as np
 
-from fluid.reference import p1_mass, p1_stiffness, rt0_steady
-from geometry import delaunay_mesh, triangular_lattice
+from particle_lattice.fluid.reference import p1_mass, p1_stiffness, rt0_steady
+from particle_lattice.geometry import delaunay_mesh, triangular_lattice
 
 
 def _mesh():
     rng = np.random.default_rng(4)
     pk = triangular_lattice(10, 9, 0.05)
-    return delaunay_mesh(pk.positions + rng.uniform(-0.01, 0.01, pk.positions.shape))
+    return delaunay_mesh(pk.position + rng.uniform(-0.01, 0.01, pk.position.shape))
 
 
 def test_rt0_reproduces_a_linear_pressure_field():

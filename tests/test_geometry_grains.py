@@ -9,7 +9,7 @@ from hypothesis import strategies as st
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 
-import geometry
+from particle_lattice import geometry
 
 SETTINGS = settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 
@@ -23,8 +23,8 @@ def _random_graph(seed, nx, ny, keep_fraction, jitter):
     """A jittered lattice with a random subset of its bonds (possibly disconnected)."""
     rng = np.random.default_rng(seed)
     pk = geometry.triangular_lattice(nx, ny, 1.0)
-    pos = pk.positions + rng.uniform(-jitter, jitter, pk.positions.shape)
-    pairs = geometry.find_bonds(geometry.Packing(pos, pk.radii), gap_tolerance=0.5)
+    pos = pk.position + rng.uniform(-jitter, jitter, pk.position.shape)
+    pairs = geometry.find_bonds(geometry.Packing(pos, pk.radius), gap_tolerance=0.5)
     pairs = pairs[rng.random(len(pairs)) < keep_fraction]
     return pos, pairs
 
@@ -96,7 +96,7 @@ def test_convexity_control_changes_solidity():
         mean[c] = np.mean(
             [
                 geometry.grain_solidity(
-                    pk.positions, geometry.grow_grains(pk, pairs, 30, seed=s, convexity=c)
+                    pk.position, geometry.grow_grains(pk, pairs, 30, seed=s, convexity=c)
                 ).mean()
                 for s in range(3)
             ]
@@ -112,7 +112,7 @@ def test_full_convexity_is_voronoi_of_the_seeds():
     pairs = geometry.find_bonds(pk)
     seeds = np.random.default_rng(3).choice(pk.n, 20, replace=False)
     grain = geometry.grow_grains(pk, pairs, seeds=seeds, convexity=1.0)
-    d2 = np.sum((pk.positions[:, None, :] - pk.positions[seeds][None]) ** 2, axis=2)
+    d2 = np.sum((pk.position[:, None, :] - pk.position[seeds][None]) ** 2, axis=2)
     nearest = np.argmin(d2, axis=1)
     # ties and the graph metric leave a few disks on cell boundaries to the other neighbour
     assert np.mean(nearest == grain) > 0.97
@@ -121,9 +121,8 @@ def test_full_convexity_is_voronoi_of_the_seeds():
 
 
 def test_random_packing_grains_and_loose_grains():
-    rp = pytest.importorskip("geometry.random_packing")
-    pk = rp.random_packing(0.2, 0.2, 0.004, 0.006, seed=0)
-    pairs = geometry.find_bonds(pk, rp.RECOMMENDED_BOND_GAP)
+    pk = geometry.random_packing(0.2, 0.2, 0.004, 0.006, seed=0)
+    pairs = geometry.find_bonds(pk, geometry.RECOMMENDED_BOND_GAP)
     grain = geometry.grow_grains(pk, pairs, 12, seed=5, convexity=0.7)
     assert np.all(grain >= 0)
     cls = geometry.classify_bonds(pairs, grain)
@@ -142,10 +141,10 @@ def test_random_packing_grains_and_loose_grains():
 
 def test_grain_solidity_of_known_shapes():
     pk = geometry.square_lattice(9, 9, 0.5)
-    x, y = pk.positions.T
+    x, y = pk.position.T
     # an L-shaped grain (0) and the rest (1): the L's hull holds the missing square
     grain = np.where((x < 3.0) | (y < 3.0), 0, 1)
-    s = geometry.grain_solidity(pk.positions, grain)
+    s = geometry.grain_solidity(pk.position, grain)
     n_l = np.count_nonzero(grain == 0)
     # hull of the L: the square 9x9 cut by the diagonal from (2,8) to (8,2)
     in_hull = np.count_nonzero(x + y <= 10.0 + 1e-9)

@@ -9,7 +9,7 @@ from hypothesis import strategies as st
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 
-import geometry
+from particle_lattice import geometry
 
 SETTINGS = settings(max_examples=30, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 
@@ -134,14 +134,14 @@ def test_full_joints_cut_a_lattice_into_pieces():
     for dip, spacing, offset in ((30.0, 7.5, 3.3), (-60.0, 9.0, 2.0), (0.0, 10.0, 0.0)):
         seg = geometry.JointSet(spacing, dip, offset=offset).segments(domain)
         # offset 0 at dip 0 puts joints exactly through rows y = 0 (outside: no cut), ...
-        kept, crossing = geometry.remove_crossing_bonds(pk.positions, pairs, seg)
+        kept, crossing = geometry.remove_crossing_bonds(pk.position, pairs, seg)
         assert len(kept) + crossing.sum() == len(pairs)
         n_comp, comp = connected_components(
             coo_matrix((np.ones(len(kept)), (kept[:, 0], kept[:, 1])), shape=(pk.n, pk.n)),
             directed=False,
         )
         # one piece more than the joints that separate disks
-        c = pk.positions @ geometry.JointSet(spacing, dip, offset=offset).normal - offset
+        c = pk.position @ geometry.JointSet(spacing, dip, offset=offset).normal - offset
         sides = np.floor(c / spacing)
         assert n_comp == np.unique(sides).size
         # every piece lies between two consecutive joints (the half-open rule: a disk on a
@@ -158,8 +158,8 @@ def test_assign_joint_class():
         (-1, 21, -1, 18),
     )
     base = np.where(np.arange(len(pairs)) % 3 == 0, 1, 0)
-    cls = geometry.assign_joint_class(pk.positions, pairs, seg, base, joint_class=2)
-    crossing = geometry.bonds_crossing(pk.positions, pairs, seg)
+    cls = geometry.assign_joint_class(pk.position, pairs, seg, base, joint_class=2)
+    crossing = geometry.bonds_crossing(pk.position, pairs, seg)
     assert crossing.any()
     np.testing.assert_array_equal(cls, np.where(crossing, 2, base))
     assert cls.dtype == np.uint8

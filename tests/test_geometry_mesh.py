@@ -3,7 +3,7 @@ import pytest
 from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
-from geometry import (
+from particle_lattice.geometry import (
     Packing,
     TriangleMesh,
     delaunay_mesh,
@@ -119,13 +119,13 @@ def test_bond_criterion_keeps_only_bonded_triangles():
 
 
 def test_points_without_radii_use_nearest_neighbour_spacing():
-    pts = triangular_lattice(9, 7, 0.5).positions
+    pts = triangular_lattice(9, 7, 0.5).position
     assert delaunay_mesh(pts).n_triangles == 2 * 8 * 6
 
 
 def test_isolated_node_has_zero_area():
     pk = triangular_lattice(6, 6, 0.5)
-    far = Packing(np.vstack([pk.positions, [[40.0, 40.0]]]), np.append(pk.radii, 0.5))
+    far = Packing(np.vstack([pk.position, [[40.0, 40.0]]]), np.append(pk.radius, 0.5))
     mesh = delaunay_mesh(far)
     assert not mesh.node_in_mesh[-1]
     assert mesh.nodal_areas[-1] == 0.0

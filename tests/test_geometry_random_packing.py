@@ -5,8 +5,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from geometry import RECOMMENDED_BOND_GAP, find_bonds, morton_order, random_packing
-from geometry.random_packing import packing_fraction
+from particle_lattice.geometry import RECOMMENDED_BOND_GAP, find_bonds, morton_order, random_packing
+from particle_lattice.geometry.random_packing import packing_fraction
 
 
 def box_for(n_disks, radius_min, radius_max, aspect=1.0):
@@ -21,7 +21,7 @@ def max_relative_overlap(packing):
     bonds = find_bonds(packing, 0.0)
     if bonds.size == 0:
         return -np.inf
-    x, r = packing.positions, packing.radii
+    x, r = packing.position, packing.radius
     i, j = bonds[:, 0], bonds[:, 1]
     d = np.linalg.norm(x[j] - x[i], axis=1)
     return float(np.max((r[i] + r[j] - d) / np.minimum(r[i], r[j])))
@@ -31,14 +31,14 @@ def interior_coordination(packing, width, height, radius_max):
     """Mean number of bonds (at the recommended gap) of disks >= 2 radius_max from the edges."""
     bonds = find_bonds(packing, RECOMMENDED_BOND_GAP)
     degree = np.bincount(bonds.ravel(), minlength=packing.n)
-    x = packing.positions
+    x = packing.position
     m = 2.0 * radius_max
     interior = (x[:, 0] >= m) & (x[:, 0] <= width - m) & (x[:, 1] >= m) & (x[:, 1] <= height - m)
     return float(degree[interior].mean()), int(interior.sum())
 
 
 def check_invariants(packing, width, height, radius_min, radius_max, tol=1e-3):
-    x, r = packing.positions, packing.radii
+    x, r = packing.position, packing.radius
     assert packing.n > 0
     assert np.all(r >= radius_min * (1 - 1e-12))
     assert np.all(r <= radius_max * (1 + 1e-12))
@@ -63,16 +63,16 @@ def test_reproducible_from_seed():
     a = random_packing(width, height, 0.01, 0.02, seed=7)
     b = random_packing(width, height, 0.01, 0.02, seed=7)
     c = random_packing(width, height, 0.01, 0.02, seed=8)
-    np.testing.assert_array_equal(a.positions, b.positions)
-    np.testing.assert_array_equal(a.radii, b.radii)
-    assert a.n != c.n or not np.array_equal(a.positions, c.positions)
+    np.testing.assert_array_equal(a.position, b.position)
+    np.testing.assert_array_equal(a.radius, b.radius)
+    assert a.n != c.n or not np.array_equal(a.position, c.position)
 
 
 def test_generator_seed_accepted():
     width, height = box_for(80, 1.0, 1.2)
     a = random_packing(width, height, 1.0, 1.2, seed=np.random.default_rng(5))
     b = random_packing(width, height, 1.0, 1.2, seed=np.random.default_rng(5))
-    np.testing.assert_array_equal(a.positions, b.positions)
+    np.testing.assert_array_equal(a.position, b.position)
 
 
 def test_medium_packing_invariants_density_and_coordination(medium_packing):
@@ -86,7 +86,7 @@ def test_medium_packing_invariants_density_and_coordination(medium_packing):
 
 def test_radii_spread_over_the_range(medium_packing):
     packing, _, _ = medium_packing
-    r = packing.radii
+    r = packing.radius
     # uniform in radius: the range is covered and the mean sits near the middle
     assert r.min() < 1.05e-3
     assert r.max() > 1.45e-3
@@ -98,7 +98,7 @@ def test_ratio_one_to_three(seed):
     width, height = box_for(500, 0.5, 1.5, aspect=1.5)
     packing = random_packing(width, height, 0.5, 1.5, seed=seed)
     check_invariants(packing, width, height, 0.5, 1.5)
-    assert packing.radii.max() / packing.radii.min() > 2.8
+    assert packing.radius.max() / packing.radius.min() > 2.8
     z, _ = interior_coordination(packing, width, height, 1.5)
     assert z >= 4.0
     assert packing_fraction(packing, width, height) >= 0.80
@@ -108,7 +108,7 @@ def test_equal_radii():
     width, height = box_for(200, 1.0, 1.0)
     packing = random_packing(width, height, 1.0, 1.0, seed=2)
     check_invariants(packing, width, height, 1.0, 1.0)
-    np.testing.assert_allclose(packing.radii, 1.0)
+    np.testing.assert_allclose(packing.radius, 1.0)
     z, _ = interior_coordination(packing, width, height, 1.0)
     assert z >= 4.0
 

@@ -4,9 +4,8 @@ import numpy as np
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-import geometry
-import solid
-from solid.contacts import ContactState
+from particle_lattice import geometry, solid
+from particle_lattice.solid.contacts import ContactState
 
 SETTINGS = settings(max_examples=15, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 RHO, T = 2500.0, 0.01
@@ -52,7 +51,7 @@ def test_verlet_list_equals_brute_force(seed, n, skin):
 def test_contact_forces_equal_opposite_capped_and_only_on_overlap(seed, phi, zeta):
     rng = np.random.default_rng(seed)
     pk = geometry.triangular_lattice(12, 10, 0.01)
-    pos = pk.positions + rng.normal(scale=4e-4, size=pk.positions.shape)
+    pos = pk.position + rng.normal(scale=4e-4, size=pk.position.shape)
     rad = rng.uniform(0.0095, 0.0105, size=pk.n)
     m = RHO * np.pi * 0.01**2 * T
     eta = 2 * zeta * np.sqrt(m / 2 * 1e4)
@@ -107,7 +106,7 @@ def test_history_survives_a_rebuild():
 def test_bonded_pairs_get_no_contact_force_and_hand_over_on_separation():
     r = 0.01
     pk = geometry.Packing(np.array([[0.0, 0.0], [2 * r, 0.0]]), np.full(2, r))
-    bond = solid.BondClass(1e6, 5e5, 1e5, tensile_strength=5.0, cohesion=50.0)
+    bond = solid.BondClass(1e6, 5e5, 1e5, tensile_force=5.0, cohesion_force=50.0)
     law = solid.ContactLaw(1e6, 5e5, 30.0)
     model = solid.LatticeModel.from_packing(pk, bond, RHO, T, reorder=False, contact_law=law)
     model.hold([0], "all")
@@ -183,7 +182,7 @@ def test_granular_run_is_identical_on_one_and_two_threads():
         numba.set_num_threads(min(threads, numba.config.NUMBA_NUM_THREADS))
         rng = np.random.default_rng(5)
         pk = geometry.triangular_lattice(40, 30, 0.01)
-        pos = pk.positions + rng.normal(scale=3e-4, size=pk.positions.shape)
+        pos = pk.position + rng.normal(scale=3e-4, size=pk.position.shape)
         law = solid.ContactLaw(
             1e4, 5e3, 30.0, 0.05, 0.05, rolling_stiffness=0.1, rolling_friction=0.05
         )
@@ -225,7 +224,7 @@ def test_reorder_mid_run_changes_nothing_but_round_off():
 
 def test_remove_particles_keeps_the_rest_and_books_the_energy():
     pk = geometry.triangular_lattice(10, 8, 0.01)
-    bond = solid.BondClass(1e6, 4e5, 2e5, tensile_strength=0.5, cohesion=0.5)
+    bond = solid.BondClass(1e6, 4e5, 2e5, tensile_force=0.5, cohesion_force=0.5)
     law = solid.ContactLaw(1e6, 4e5, 30.0)
 
     def make():
@@ -263,8 +262,8 @@ def test_near_wall_flags_change_nothing():
 
     def run(check_all):
         m = _loose(
-            pk.positions,
-            pk.radii,
+            pk.position,
+            pk.radius,
             law,
             gravity=(0.0, -9.81),
             walls=[

@@ -1,9 +1,9 @@
 """Continuum relations of regular lattices against direct numerical computations.
 
-The references here are built from the bond energy alone (DESIGN 1.2, linearised), with numpy:
-a periodic lattice, its rectangular "bond matrix" A such that the energy is 1/2 |A q + c(E)|^2,
-a least-squares relaxation of rotations and periodic fluctuations under a macroscopic strain E
-(numerical homogenisation), and the eigenvalues of the assembled stiffness (the periodic
+The references here are built from the bond energy alone (docs/design.md, bonds, linearised), with
+numpy: a periodic lattice, its rectangular "bond matrix" A such that the energy is 1/2 |A q +
+c(E)|^2, a least-squares relaxation of rotations and periodic fluctuations under a macroscopic
+strain E (numerical homogenisation), and the eigenvalues of the assembled stiffness (the periodic
 eigen-solve that the Bloch dispersion must reproduce).
 """
 
@@ -13,7 +13,7 @@ import re
 import numpy as np
 import pytest
 
-from solid.continuum import (
+from particle_lattice.solid.continuum import (
     bond_stiffness_matrix,
     square_dispersion,
     square_lattice_moduli,

@@ -7,9 +7,8 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-import geometry
-import solid
-from solid import fragments as fr
+from particle_lattice import geometry, solid
+from particle_lattice.solid import fragments as fr
 
 SETTINGS = settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 
@@ -64,16 +63,16 @@ def test_fragments_default_excludes_yielded():
 
 def test_fragment_sizes_match_particle_masses():
     pk = geometry.triangular_lattice(6, 5, 0.01)
-    pk = geometry.Packing(pk.positions, pk.radii * np.linspace(0.8, 1.0, pk.n))
+    pk = geometry.Packing(pk.position, pk.radius * np.linspace(0.8, 1.0, pk.n))
     parts = solid.Particles.from_packing(pk, 2600.0, 0.05)
     fid = np.arange(pk.n) % 4
-    sz = fr.fragment_sizes(fid, pk.radii, 0.05, 2600.0)
+    sz = fr.fragment_sizes(fid, pk.radius, 0.05, 2600.0)
     for f in range(4):
         np.testing.assert_allclose(sz.mass[f], parts.mass[fid == f].sum(), rtol=1e-12)
-        np.testing.assert_allclose(sz.area[f], np.sum(np.pi * pk.radii[fid == f] ** 2))
+        np.testing.assert_allclose(sz.area[f], np.sum(np.pi * pk.radius[fid == f] ** 2))
     np.testing.assert_allclose(sz.diameter, np.sqrt(4 * sz.area / np.pi))
     np.testing.assert_array_equal(sz.n_particles, np.bincount(fid))
-    bulk = fr.fragment_sizes(fid, pk.radii, 0.05, 2600.0, packing_fraction=np.pi / (2 * 3**0.5))
+    bulk = fr.fragment_sizes(fid, pk.radius, 0.05, 2600.0, packing_fraction=np.pi / (2 * 3**0.5))
     np.testing.assert_allclose(bulk.area, sz.area * 2 * 3**0.5 / np.pi)
     np.testing.assert_allclose(bulk.mass, sz.mass)
     # a single disk of a fragment: diameter 2 r
@@ -204,7 +203,7 @@ def test_fracture_run_bookkeeping():
     # a bonded strip pulled apart at constant speed: it breaks in tension, and the crack map,
     # break counts and fragments agree with each other
     pk = geometry.triangular_lattice(16, 4, 0.01)
-    bc = solid.BondClass(1e6, 4e5, 0.0, tensile_strength=50.0, cohesion=200.0)
+    bc = solid.BondClass(1e6, 4e5, 0.0, tensile_force=50.0, cohesion_force=200.0)
     model = solid.LatticeModel.from_packing(pk, bc, 2500.0, 0.01, reorder=False)
     x = model.particles.position[:, 0]
     left, right = np.flatnonzero(x < 0.015), np.flatnonzero(x > x.max() - 0.015)

@@ -5,15 +5,14 @@ import numpy as np
 import pytest
 from solid_reference import reference_bond_pass
 
-import geometry
-import solid
+from particle_lattice import geometry, solid
 
 
 def _random_model(seed, nx=6, ny=5, rotation=True):
     rng = np.random.default_rng(seed)
     pk = geometry.triangular_lattice(nx, ny, 0.01)
-    pos = pk.positions + rng.normal(scale=1e-4, size=pk.positions.shape)
-    rad = pk.radii * rng.uniform(0.9, 1.1, size=pk.n)
+    pos = pk.position + rng.normal(scale=1e-4, size=pk.position.shape)
+    rad = pk.radius * rng.uniform(0.9, 1.1, size=pk.n)
     pk = geometry.Packing(pos, rad)
     classes = [
         solid.BondClass(
@@ -23,8 +22,8 @@ def _random_model(seed, nx=6, ny=5, rotation=True):
             3.0,
             2.0,
             1.0,
-            tensile_strength=50.0,
-            cohesion=80.0,
+            tensile_force=50.0,
+            cohesion_force=80.0,
             friction_angle=30.0,
             moment_factor=0.5,
         ),
@@ -35,8 +34,8 @@ def _random_model(seed, nx=6, ny=5, rotation=True):
             0.0,
             0.0,
             0.0,
-            tensile_strength=10.0,
-            cohesion=5.0,
+            tensile_force=10.0,
+            cohesion_force=5.0,
             friction_angle=20.0,
             moment_factor=0.0,
         ),

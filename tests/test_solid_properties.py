@@ -6,9 +6,8 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from numba import njit
 
-import geometry
-import solid
-from solid import _kernels
+from particle_lattice import geometry, solid
+from particle_lattice.solid import _kernels
 
 SETTINGS = settings(max_examples=12, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 
@@ -18,8 +17,8 @@ def _lattice_model(seed, nx=5, ny=4, strengths=None, rotation=True, viscous=True
     pk = geometry.triangular_lattice(nx, ny, 0.01)
     if jitter:
         pk = geometry.Packing(
-            pk.positions + rng.normal(scale=jitter, size=pk.positions.shape),
-            pk.radii * rng.uniform(0.95, 1.05, pk.n),
+            pk.position + rng.normal(scale=jitter, size=pk.position.shape),
+            pk.radius * rng.uniform(0.95, 1.05, pk.n),
         )
     kw = strengths or {}
     eta = (2.0, 1.0, 0.5) if viscous else (0.0, 0.0, 0.0)
@@ -178,8 +177,8 @@ def test_rigid_motion_keeps_prestress(seed, spin, spin_sign, spin_dt, vx, vy):
         c.eta_n,
         c.eta_s,
         c.eta_r,
-        c.tensile_strength,
-        c.cohesion,
+        c.tensile_force,
+        c.cohesion_force,
         c.tan_phi,
         c.alpha,
         out,
@@ -229,7 +228,7 @@ def test_newtons_third_law(seed, rotation):
         ny=5,
         rotation=rotation,
         jitter=2e-4,
-        strengths=dict(tensile_strength=60.0, cohesion=80.0, moment_factor=0.5),
+        strengths=dict(tensile_force=60.0, cohesion_force=80.0, moment_factor=0.5),
     )
     b, p = model.bonds, model.particles
     b.force[:] = rng.normal(scale=40.0, size=(b.n, 2))
@@ -254,7 +253,7 @@ def test_permutation_of_particles_changes_nothing(seed, rotation):
         ny=5,
         rotation=rotation,
         jitter=1e-4,
-        strengths=dict(tensile_strength=5.0, cohesion=8.0, moment_factor=0.3),
+        strengths=dict(tensile_force=5.0, cohesion_force=8.0, moment_factor=0.3),
     )
     model.particles.velocity[:] = rng.normal(scale=0.05, size=(model.particles.n, 2))
     model.particles.spin[:] = rng.normal(scale=5.0, size=model.particles.n)
@@ -297,7 +296,9 @@ def test_no_intact_bond_outside_yield_surface(seed, alpha, phi):
         nx=6,
         ny=5,
         jitter=1e-4,
-        strengths=dict(tensile_strength=ft, cohesion=coh, friction_angle=phi, moment_factor=alpha),
+        strengths=dict(
+            tensile_force=ft, cohesion_force=coh, friction_angle=phi, moment_factor=alpha
+        ),
     )
     p, b = model.particles, model.bonds
     p.velocity[:] = rng.normal(scale=0.02, size=(p.n, 2))
@@ -331,8 +332,8 @@ def test_gershgorin_bounds_the_exact_spectrum(seed, ks_ratio, kr_ratio, rotation
     rng = np.random.default_rng(seed)
     pk = geometry.triangular_lattice(5, 4, 0.01)
     pk = geometry.Packing(
-        pk.positions + rng.normal(scale=2e-4, size=pk.positions.shape),
-        pk.radii * rng.uniform(0.8, 1.2, pk.n),
+        pk.position + rng.normal(scale=2e-4, size=pk.position.shape),
+        pk.radius * rng.uniform(0.8, 1.2, pk.n),
     )
     bc = solid.BondClass(1e7, ks_ratio * 1e7, kr_ratio * 1e7)
     model = solid.LatticeModel.from_packing(

@@ -1,16 +1,18 @@
-"""Command line of the verification suite: ``python -m verification [NAMES] [--json PATH]``."""
+"""Verification command line: ``python -m particle_lattice.verification [NAMES] [--json PATH]``."""
 
 from __future__ import annotations
 
 import argparse
 import sys
 
-from verification._harness import all_cases, format_table, run_cases, write_json
+from ._harness import all_cases, format_table, run_cases, write_json
 
 
 def main(argv: list[str] | None = None) -> int:
     """Run verification cases, print a table, optionally write JSON; exit 1 on a failure."""
-    parser = argparse.ArgumentParser(prog="python -m verification", description=__doc__)
+    parser = argparse.ArgumentParser(
+        prog="python -m particle_lattice.verification", description=__doc__
+    )
     parser.add_argument("cases", nargs="*", help=f"case modules (default all): {all_cases()}")
     parser.add_argument("--json", metavar="PATH", help="write records as JSON to PATH")
     parser.add_argument(

@@ -12,10 +12,9 @@ import time
 
 import numpy as np
 
-import geometry
-import solid
-from solid import continuum
-from solid.model import LatticeModel
+from particle_lattice import geometry, solid
+from particle_lattice.solid import continuum
+from particle_lattice.solid.model import LatticeModel
 
 OUTPUT_DIR = os.path.join(os.path.dirname(__file__), "output")
 
@@ -106,7 +105,7 @@ def random_packing_bonds(width, height, radius_min, radius_max, seed):
         In Morton order.
     pairs : ndarray (n_bonds, 2)
     """
-    from geometry.random_packing import RECOMMENDED_BOND_GAP, random_packing
+    from particle_lattice.geometry.random_packing import RECOMMENDED_BOND_GAP, random_packing
 
     pk = random_packing(width, height, radius_min, radius_max, seed=seed)
     return pk, geometry.find_bonds(pk, RECOMMENDED_BOND_GAP)

@@ -6,8 +6,8 @@ import os
 
 import numpy as np
 
-import geometry
-from geometry import Packing
+from particle_lattice import geometry
+from particle_lattice.geometry import Packing
 
 OUTPUT_DIR = os.path.join(os.path.dirname(__file__), "output")
 

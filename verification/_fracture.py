@@ -1,4 +1,4 @@
-"""Shared helpers of the fracture and contact verification cases (issue 4 section 5).
+"""Shared helpers of the fracture and contact verification cases .
 
 Material: the granite-like rock of `verification._dynamics` (plane stress E = 60 GPa,
 nu = 0.25, rho = 2700 kg/m^3, disks of radius 5 mm, thickness 1 m) mapped to triangular-lattice
@@ -12,9 +12,9 @@ from __future__ import annotations
 
 import numpy as np
 
-import geometry
-import solid
-from verification import _dynamics as dyn
+from particle_lattice import geometry, solid
+
+from . import _dynamics as dyn
 
 RADIUS = dyn.RADIUS  # [m]
 THICKNESS = dyn.THICKNESS  # [m]
@@ -29,7 +29,7 @@ def rock():
 def breakable_class(mp) -> solid.BondClass:
     """Breakable, undamped bond class with the stiffnesses and strengths of ``mp``."""
     return solid.BondClass(
-        mp.kn, mp.ks, mp.kr, tensile_strength=mp.tensile_force, cohesion=mp.cohesion_force,
+        mp.kn, mp.ks, mp.kr, tensile_force=mp.tensile_force, cohesion_force=mp.cohesion_force,
         friction_angle=float(np.degrees(np.arctan(mp.tan_friction))),
     )  # fmt: skip
 
@@ -49,13 +49,13 @@ def random_disc(n_diameters: float, flat_deg: float = 10.0, seed: int = 1) -> ge
     ``|y| <= (D/2) cos(flat_deg)`` (a flattened Brazilian disc: the load spreads over a few
     particles instead of one). Centre at the origin.
     """
-    from geometry.random_packing import random_packing
+    from particle_lattice.geometry.random_packing import random_packing
 
     diameter = n_diameters * 2.0 * RADIUS
     side = diameter + 4.0 * RADIUS
     pk = random_packing(side, side, 0.8 * RADIUS, 1.2 * RADIUS, seed=seed)
-    pos = pk.positions - pk.positions.mean(axis=0)
-    r = pk.radii
+    pos = pk.position - pk.position.mean(axis=0)
+    r = pk.radius
     half = 0.5 * diameter
     keep = (np.hypot(pos[:, 0], pos[:, 1]) <= half - r) & (
         np.abs(pos[:, 1]) <= half * np.cos(np.radians(flat_deg)) - r

@@ -87,9 +87,9 @@ def available_cases() -> list[str]:
     names = []
     for mod in CASE_MODULES:
         try:
-            importlib.import_module(f"verification.{mod}")
+            importlib.import_module(f"particle_lattice.verification.{mod}")
         except ModuleNotFoundError as exc:
-            if exc.name == f"verification.{mod}":
+            if exc.name == f"particle_lattice.verification.{mod}":
                 continue
             raise
         names.append(mod)
@@ -107,7 +107,7 @@ def run_cases(names: Iterable[str] | None = None, size: str = "full") -> list[Re
         raise ValueError(f"size must be 'small' or 'full', got {size!r}")
     records: list[Record] = []
     for mod in names or all_cases():
-        module = importlib.import_module(f"verification.{mod}")
+        module = importlib.import_module(f"particle_lattice.verification.{mod}")
         records.extend(module.run(size=size))
     return records
 

@@ -39,9 +39,9 @@ import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
-import geometry
-import solid
-from verification._harness import Record, format_table
+from particle_lattice import geometry, solid
+
+from ._harness import Record, format_table
 
 # --- micro parameters: a granite-like lattice ------------------------------------------------
 RADIUS = 0.01  # disk radius of the regular lattices [m]
@@ -148,7 +148,7 @@ def linear_bond_forces(position, radius, bond_i, bond_j, kn, ks, kr, u):
     """Bond force of j on i [N] and moment on i [N m] of the linearised bond law.
 
     ``delta = u_j - u_i - (a_i theta_i + a_j theta_j) s``; ``F = Kn (delta.n) n + Ks (delta.s) s``
-    (tension positive), ``M = d^2 Kr (theta_j - theta_i)`` (DESIGN 1.2, linearised).
+    (tension positive), ``M = d^2 Kr (theta_j - theta_i)`` (docs/design.md, bonds, linearised).
 
     Parameters
     ----------
@@ -357,7 +357,7 @@ def relax(
         steps += DR_CHECK
         ratio = out_of_balance(model, free)
         history.append((steps, ratio))
-    displacement = np.column_stack([p.position - x0, p.rotation])
+    displacement = np.column_stack([p.position - x0, p.angle])
     return RelaxationResult(
         displacement=displacement,
         force=model.bonds.force.copy(),

@@ -38,9 +38,10 @@ from __future__ import annotations
 
 import numpy as np
 
-import solid
-from verification import _fracture as fr
-from verification._harness import Record, format_table, timed
+from particle_lattice import solid
+
+from . import _fracture as fr
+from ._harness import Record, format_table, timed
 
 CASE = "brazilian_disc"
 SPEED = 0.05  # top platen speed [m/s]
@@ -54,13 +55,13 @@ TOL_BALANCE = 0.1  # |P_top - P_bottom| / P at the peak: the test is quasi-stati
 
 def simulate(n_diameters: float, speed: float = SPEED, seed: int = 1) -> dict:
     """Load a disc of ``n_diameters`` particle diameters to failure; returns a result dict."""
-    from geometry.random_packing import RECOMMENDED_BOND_GAP
+    from particle_lattice.geometry.random_packing import RECOMMENDED_BOND_GAP
 
     mp = fr.rock()
     pk = fr.random_disc(n_diameters, FLAT_DEG, seed)
     diameter = n_diameters * 2.0 * fr.RADIUS
-    top = float((pk.positions[:, 1] + pk.radii).max())
-    bottom = float((pk.positions[:, 1] - pk.radii).min())
+    top = float((pk.position[:, 1] + pk.radius).max())
+    bottom = float((pk.position[:, 1] - pk.radius).min())
     walls = [
         solid.Wall((-diameter, top), (diameter, top), velocity=(0.0, -speed)),
         solid.Wall((-diameter, bottom), (diameter, bottom)),

@@ -11,8 +11,8 @@ Measured, row by row so that every node is held to its own scale (the mobility s
 decades): (1) ``max_a max_b |K_vc - K_fem|_ab / max_b |K_fem|_ab`` between
 `fluid.FlowOperator.matrix` and `fluid.reference.p1_stiffness` (assembled by scikit-fem from the
 weak form); (2) the matrix-free numba kernel `FlowOperator.outflow` on a random pressure against
-``K_fem p``: ``max_a |Q_a - (K_fem p)_a| / (|K_fem| |p|)_a``. Tolerance 1e-12 each (DESIGN 1.6:
-the operator *is* the P1 stiffness).
+``K_fem p``: ``max_a |Q_a - (K_fem p)_a| / (|K_fem| |p|)_a``. Tolerance 1e-12 each (docs/design.md,
+fluid: the operator *is* the P1 stiffness).
 
 Expected runtime: small about 2 s (about 600 nodes per mesh), full about 10 s (about 40 000).
 """
@@ -21,11 +21,12 @@ from __future__ import annotations
 
 import numpy as np
 
-import geometry
-from fluid import flow_operator
-from fluid.reference import p1_stiffness
-from verification._fluid import polydisperse_packing
-from verification._harness import Record, format_table, timed
+from particle_lattice import geometry
+from particle_lattice.fluid import flow_operator
+from particle_lattice.fluid.reference import p1_stiffness
+
+from ._fluid import polydisperse_packing
+from ._harness import Record, format_table, timed
 
 CASE = "darcy_operator_identity"
 TOLERANCE = 1e-12
@@ -54,8 +55,8 @@ def meshes(size: str):
 
 def jittered(pk, rng, amplitude):
     """The packing with centres moved by uniform noise of ``amplitude`` times the spacing."""
-    d = 2.0 * pk.radii[:, None] * rng.uniform(-amplitude, amplitude, pk.positions.shape)
-    return geometry.Packing(pk.positions + d, pk.radii)
+    d = 2.0 * pk.radius[:, None] * rng.uniform(-amplitude, amplitude, pk.position.shape)
+    return geometry.Packing(pk.position + d, pk.radius)
 
 
 def run(size: str = "full") -> list[Record]:

@@ -31,11 +31,12 @@ import os
 
 import numpy as np
 
-import geometry
-from fluid import PressureBC, flow_operator, steady_pressure
-from fluid.reference import p1_steady
-from verification._fluid import OUTPUT_DIR, observed_order, p1_l2_error
-from verification._harness import Record, format_table, timed
+from particle_lattice import geometry
+from particle_lattice.fluid import PressureBC, flow_operator, steady_pressure
+from particle_lattice.fluid.reference import p1_steady
+
+from ._fluid import OUTPUT_DIR, observed_order, p1_l2_error
+from ._harness import Record, format_table, timed
 
 CASE = "darcy_radial_steady"
 R0, R1 = 0.2, 1.0
@@ -55,9 +56,9 @@ def annulus_mesh(h: float):
     rows = int(np.ceil(2 * R1 / (np.sqrt(3) * 0.5 * h))) + 4
     origin = (-R1 - 2 * h + 0.31 * h, -R1 - 2 * h + 0.17 * h)
     pk = geometry.triangular_lattice(n, rows, 0.5 * h, origin=origin)
-    r = np.linalg.norm(pk.positions, axis=1)
+    r = np.linalg.norm(pk.position, axis=1)
     pk = pk.subset((r >= R0) & (r <= R1))
-    pk = pk.subset(geometry.morton_order(pk.positions))
+    pk = pk.subset(geometry.morton_order(pk.position))
     mesh = geometry.delaunay_mesh(pk)
     r = np.linalg.norm(mesh.points, axis=1)
     inner = np.flatnonzero(r < R0 + h)

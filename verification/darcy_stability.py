@@ -30,10 +30,11 @@ from __future__ import annotations
 
 import numpy as np
 
-import geometry
-from fluid import DarcyFlow, Explicit, Liquid
-from verification._fluid import polydisperse_packing
-from verification._harness import Record, format_table, timed
+from particle_lattice import geometry
+from particle_lattice.fluid import DarcyFlow, Explicit, Liquid
+
+from ._fluid import polydisperse_packing
+from ._harness import Record, format_table, timed
 
 CASE = "darcy_stability"
 FLUID = Liquid(bulk_modulus=2.0e9, viscosity=1.0e-3)
@@ -55,7 +56,7 @@ def meshes(size: str):
 
 
 def _scaled(pk):
-    return geometry.Packing(pk.positions * 0.01, pk.radii * 0.01)
+    return geometry.Packing(pk.position * 0.01, pk.radius * 0.01)
 
 
 def _flow(mesh, p0, scheme):

@@ -38,9 +38,18 @@ import numpy as np
 import scipy.linalg as sla
 from scipy.special import erfc
 
-from fluid import BACKWARD_EULER, CRANK_NICOLSON, DarcyFlow, Diagonal, Explicit, Liquid, PressureBC
-from verification._fluid import OUTPUT_DIR, observed_order, square_strip
-from verification._harness import Record, format_table
+from particle_lattice.fluid import (
+    BACKWARD_EULER,
+    CRANK_NICOLSON,
+    DarcyFlow,
+    Diagonal,
+    Explicit,
+    Liquid,
+    PressureBC,
+)
+
+from ._fluid import OUTPUT_DIR, observed_order, square_strip
+from ._harness import Record, format_table
 
 CASE = "darcy_transient_step"
 LENGTH = 1.0  # [m]

@@ -29,10 +29,10 @@ import time
 
 import numpy as np
 
-import geometry
-import solid
-from verification import _fracture as fr
-from verification._harness import Record, format_table
+from particle_lattice import geometry, solid
+
+from . import _fracture as fr
+from ._harness import Record, format_table
 
 CASE = "energy_balance"
 SPEED = 3.0  # impact speed [m/s]
@@ -49,8 +49,8 @@ def _model(pk, pairs, mp):
     m = float(np.mean(particles.mass))
     law = solid.ContactLaw.with_restitution(mp.kn, mp.ks, 30.0, RESTITUTION, 0.5 * m)
     wall_law = solid.ContactLaw.with_restitution(mp.kn, mp.ks, 30.0, RESTITUTION, m)
-    y0 = float((pk.positions[:, 1] - pk.radii).min()) - 1e-4
-    span = float(np.ptp(pk.positions[:, 0])) + 1.0
+    y0 = float((pk.position[:, 1] - pk.radius).min()) - 1e-4
+    span = float(np.ptp(pk.position[:, 0])) + 1.0
     return solid.LatticeModel(
         particles, solid.Bonds.from_pairs(pairs),
         solid.BondClassTable.from_classes([fr.breakable_class(mp)]), contact_law=law,
@@ -86,7 +86,7 @@ def simulate(pk, pairs, mp, fraction: float, duration: float) -> dict:
 
 def run(size: str = "full") -> list[Record]:
     """Run the case at ``size`` ``"small"`` or ``"full"`` (see module docstring)."""
-    from geometry.random_packing import RECOMMENDED_BOND_GAP
+    from particle_lattice.geometry.random_packing import RECOMMENDED_BOND_GAP
 
     if size not in ("small", "full"):
         raise ValueError(f"size must be 'small' or 'full', got {size!r}")

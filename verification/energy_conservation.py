@@ -26,9 +26,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from solid import continuum
-from verification import _dynamics as dyn
-from verification._harness import Record, format_table, timed
+from particle_lattice.solid import continuum
+
+from . import _dynamics as dyn
+from ._harness import Record, format_table, timed
 
 CASE = "energy_conservation"
 TOLERANCE = 1e-4
@@ -38,10 +39,10 @@ AMPLITUDE = 1e-5  # strain amplitude of the main run [-]
 def _run_one(pk, pairs, mp, c_p, amplitude, step_fraction, n_default_steps, field="smooth"):
     """One run; returns (max relative energy error, wall time of stepping [s], info dict)."""
     if field == "smooth":
-        v, w = dyn.smooth_velocity(pk.positions, amplitude * c_p)
+        v, w = dyn.smooth_velocity(pk.position, amplitude * c_p)
     else:
-        mass = mp.particle_density * np.pi * pk.radii**2 * mp.thickness
-        v, w = dyn.random_velocity(mass, pk.radii, amplitude * c_p, seed=7)
+        mass = mp.particle_density * np.pi * pk.radius**2 * mp.thickness
+        v, w = dyn.random_velocity(mass, pk.radius, amplitude * c_p, seed=7)
     model = dyn.build_model(
         pk, [dyn.elastic_class(mp)], 0, pairs, mp.particle_density, velocity=v, spin=w,
         rotation=True, viscosity=False, track_energy=True,

@@ -35,8 +35,8 @@ from __future__ import annotations
 import numpy as np
 from scipy.special import erfc
 
-import geometry
-from fluid import (
+from particle_lattice import geometry
+from particle_lattice.fluid import (
     BACKWARD_EULER,
     CRANK_NICOLSON,
     BoreholePressure,
@@ -46,8 +46,9 @@ from fluid import (
     Liquid,
     PressureBC,
 )
-from verification._fluid import square_strip
-from verification._harness import Record, format_table, timed
+
+from ._fluid import square_strip
+from ._harness import Record, format_table, timed
 
 CASE = "hard_cases_fluid"
 # The fracture carries its flow through pressure differences at the round-off of the pressure

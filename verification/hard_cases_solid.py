@@ -35,11 +35,11 @@ from __future__ import annotations
 
 import numpy as np
 
-import geometry
-import solid
-from solid import continuum
-from verification import _dynamics as dyn
-from verification._harness import Record, format_table, timed
+from particle_lattice import geometry, solid
+from particle_lattice.solid import continuum
+
+from . import _dynamics as dyn
+from ._harness import Record, format_table, timed
 
 CASE = "hard_cases_solid"
 AMPLITUDE = 1e-5
@@ -78,11 +78,11 @@ def contrast(mp, c_p, n, n_steps):
     """Soft layer with a 1e4 stiffness contrast."""
     pk = geometry.triangular_lattice(n, n, mp.radius)
     pairs = geometry.find_bonds(pk, 1e-6)
-    y = pk.positions[:, 1]
+    y = pk.position[:, 1]
     lo, hi = y.min() + (y.max() - y.min()) / 3.0, y.min() + 2.0 * (y.max() - y.min()) / 3.0
     inside = (y >= lo) & (y <= hi)
     soft = inside[pairs[:, 0]] & inside[pairs[:, 1]]
-    v, w = dyn.smooth_velocity(pk.positions, AMPLITUDE * c_p)
+    v, w = dyn.smooth_velocity(pk.position, AMPLITUDE * c_p)
     model = dyn.build_model(
         pk, [dyn.elastic_class(mp), dyn.elastic_class(mp, 1e-4)], soft.astype(np.int64), pairs,
         mp.particle_density, velocity=v, spin=w, rotation=True, viscosity=False,
@@ -96,7 +96,7 @@ def contrast(mp, c_p, n, n_steps):
 def polydisperse(mp, c_p, box, n_steps):
     """Random packing with radius ratio 1:3."""
     pk, pairs = dyn.random_packing_bonds(box, box, 2e-3, 6e-3, seed=4)
-    v, w = dyn.smooth_velocity(pk.positions, AMPLITUDE * c_p)
+    v, w = dyn.smooth_velocity(pk.position, AMPLITUDE * c_p)
     model = dyn.build_model(pk, [dyn.elastic_class(mp)], 0, pairs, mp.particle_density,
                             velocity=v, spin=w, rotation=True, viscosity=False,
                             track_energy=True)  # fmt: skip
@@ -112,11 +112,11 @@ def hole(mp, moduli, n, n_steps, strong: bool):
     middle = np.array([0.5 * (xmin + xmax), 0.5 * (ymin + ymax)])
     # centre on a lattice site: the hole and its wall are then six-fold symmetric and the
     # pressure forces sum to zero (no rigid-body acceleration)
-    centre = pk0.positions[np.argmin(np.linalg.norm(pk0.positions - middle, axis=1))]
+    centre = pk0.position[np.argmin(np.linalg.norm(pk0.position - middle, axis=1))]
     hole_radius = 5.5 * r
     pk, _ = geometry.remove_in_circles(pk0, [centre], [hole_radius])
-    bc = (solid.BondClass(mp.kn, mp.ks, mp.kr, tensile_strength=mp.tensile_force,
-                          cohesion=mp.cohesion_force, friction_angle=30.0)
+    bc = (solid.BondClass(mp.kn, mp.ks, mp.kr, tensile_force=mp.tensile_force,
+                          cohesion_force=mp.cohesion_force, friction_angle=30.0)
           if strong else dyn.elastic_class(mp))  # fmt: skip
     model = dyn.build_model(pk, [bc], 0, geometry.find_bonds(pk, 1e-6), mp.particle_density,
                             rotation=True, viscosity=False, track_energy=True)  # fmt: skip
@@ -149,7 +149,7 @@ def kr_zero(c_p, n, n_steps):
     mp = dyn.rock(kr_ratio=0.0)
     pk = geometry.triangular_lattice(n, n, mp.radius)
     mass = np.full(pk.n, mp.mass)
-    v, w = dyn.random_velocity(mass, pk.radii, AMPLITUDE * c_p, seed=5)
+    v, w = dyn.random_velocity(mass, pk.radius, AMPLITUDE * c_p, seed=5)
     model = dyn.build_model(pk, [dyn.elastic_class(mp)], 0, geometry.find_bonds(pk, 1e-6),
                             mp.particle_density, velocity=v, spin=w, rotation=True,
                             viscosity=False, track_energy=True)  # fmt: skip

@@ -39,10 +39,10 @@ import scipy.sparse as sp
 from scipy.sparse.csgraph import connected_components
 from scipy.spatial import ConvexHull, Voronoi
 
-import geometry
-import solid
-from verification._harness import Record
-from verification._patch import (
+from particle_lattice import geometry, solid
+
+from ._harness import Record
+from ._patch import (
     DIRECT_STRAIN,
     LOADINGS,
     RADIUS,

@@ -15,8 +15,8 @@ full (40 x 40, both methods) about 10 s.
 
 from __future__ import annotations
 
-from verification._harness import Record
-from verification._patch import print_records, regular_case
+from ._harness import Record
+from ._patch import print_records, regular_case
 
 CASE = "patch_triangular"
 

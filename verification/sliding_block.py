@@ -31,10 +31,10 @@ from __future__ import annotations
 
 import numpy as np
 
-import geometry
-import solid
-from verification import _fracture as fr
-from verification._harness import Record, format_table, timed
+from particle_lattice import geometry, solid
+
+from . import _fracture as fr
+from ._harness import Record, format_table, timed
 
 CASE = "sliding_block"
 RADIUS = 5e-3  # [m]

@@ -43,11 +43,11 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.sparse.linalg import eigsh
 
-import geometry
-import solid
-from solid import continuum
-from verification import _dynamics as dyn
-from verification._harness import Record, format_table, timed
+from particle_lattice import geometry, solid
+from particle_lattice.solid import continuum
+
+from . import _dynamics as dyn
+from ._harness import Record, format_table, timed
 
 CASE = "time_step_limit"
 BOUNDED_TOLERANCE = 1e-4
@@ -101,7 +101,7 @@ def exact_damped_limit(model, viscous: bool, guess: float) -> float:
 def _lattice(n, mp, damping_ratio=None):
     pk = geometry.triangular_lattice(n, n, mp.radius)
     mass = mp.mass
-    v, w = dyn.random_velocity(np.full(pk.n, mass), pk.radii, AMPLITUDE * _c_p(mp), seed=3)
+    v, w = dyn.random_velocity(np.full(pk.n, mass), pk.radius, AMPLITUDE * _c_p(mp), seed=3)
     if damping_ratio is None:
         bc = dyn.elastic_class(mp)
     else:

@@ -30,11 +30,11 @@ from __future__ import annotations
 
 import numpy as np
 
-import geometry
-import solid
-from solid import continuum
-from verification import _fracture as fr
-from verification._harness import Record, format_table, timed
+from particle_lattice import geometry, solid
+from particle_lattice.solid import continuum
+
+from . import _fracture as fr
+from ._harness import Record, format_table, timed
 
 CASE = "uniaxial_compression"
 SPEED = 0.05  # top platen speed [m/s]
@@ -50,7 +50,7 @@ def simulate(nx: int, ny: int, speed: float = SPEED) -> dict:
     mp = fr.rock()
     r = fr.RADIUS
     pk = geometry.triangular_lattice(nx, ny, r)
-    x, y = pk.positions.T
+    x, y = pk.position.T
     top, bottom = float(y.max() + r), float(y.min() - r)
     width = float(x.max() - x.min()) + 4 * r
     walls = [

@@ -43,10 +43,11 @@ import math
 
 import numpy as np
 
-import geometry
-from solid import continuum
-from verification import _dynamics as dyn
-from verification._harness import Record, format_table, timed
+from particle_lattice import geometry
+from particle_lattice.solid import continuum
+
+from . import _dynamics as dyn
+from ._harness import Record, format_table, timed
 
 CASE = ("wave_speed_p", "wave_speed_s")
 
@@ -67,7 +68,7 @@ def strip_model(nx: int, polarisation: str, mp):
     r = mp.radius
     pk = geometry.triangular_lattice(nx, 2, r)
     pairs = geometry.find_bonds(pk, 1e-6)
-    y = pk.positions[:, 1]
+    y = pk.position[:, 1]
     diagonal = np.abs(y[pairs[:, 1]] - y[pairs[:, 0]]) > 0.5 * r
     model = dyn.build_model(
         pk, [dyn.elastic_class(mp), dyn.elastic_class(mp, 2.0)], diagonal.astype(np.int64),

@@ -9,7 +9,7 @@ import sys
 
 
 def _cmd_verify(args) -> int:
-    from verification.__main__ import main as verify_main
+    from particle_lattice.verification.__main__ import main as verify_main
 
     argv = list(args.cases)
     if args.json:
@@ -19,15 +19,15 @@ def _cmd_verify(args) -> int:
 
 
 def _cmd_bench(args) -> int:
-    from benchmarks import BENCHMARK_MODULES
+    from particle_lattice.benchmarks import BENCHMARK_MODULES
 
     names = args.benchmarks or list(BENCHMARK_MODULES)
     records: list[dict] = []
     for name in names:
         try:
-            module = importlib.import_module(f"benchmarks.{name}")
+            module = importlib.import_module(f"particle_lattice.benchmarks.{name}")
         except ModuleNotFoundError as exc:
-            if exc.name == f"benchmarks.{name}":
+            if exc.name == f"particle_lattice.benchmarks.{name}":
                 print(f"plm bench: benchmark {name!r} is not available", file=sys.stderr)
                 continue
             raise

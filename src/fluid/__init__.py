@@ -1,23 +1,23 @@
 """Compressible Darcy flow by vertex-centred finite differences on Delaunay triangles.
 
-``fluid`` owns the pore-fluid physics of DESIGN 1.6 on a `geometry.TriangleMesh` of particle
-centres: the nodal flow operator (per-triangle Gauss gradient, side conductances from a
+``fluid`` owns the pore-fluid physics (docs/design.md, fluid) on a `geometry.TriangleMesh` of
+particle centres: the nodal flow operator (per-triangle Gauss gradient, side conductances from a
 permeability per side; equal to the P1 finite-element stiffness for permeability constant per
-triangle), the storage law of a compressible liquid or an ideal gas in mass form, the
-explicit, diagonal and implicit theta schemes with the Gershgorin stable step and
-sub-cycling, prescribed-pressure, no-flow and inflow boundary conditions, and the mass
-bookkeeping; ``fluid.reference`` holds the scikit-fem P1 reference. It imports ``geometry`` at
-most, never ``solid`` or ``coupling``, and returns numpy arrays and frozen dataclasses. Signs:
-``Q`` is the net OUTflow of a node (``Q = +K p``), Darcy ``v = -K grad p``, ``dV > 0`` in
-extension. Units SI: pressure [Pa], permeability [m^2], mobility ``k / mu`` [m^2/(Pa s)],
-conductance [m^3/(Pa s)], volume [m^3], mass [kg], time [s].
+triangle), the storage law of a compressible liquid or an ideal gas in mass form, the explicit,
+diagonal and implicit theta schemes with the Gershgorin stable step and sub-cycling,
+prescribed-pressure, no-flow and inflow boundary conditions, and the mass bookkeeping;
+``fluid.reference`` holds the scikit-fem P1 reference. It imports ``geometry`` at most, never
+``solid`` or ``coupling``, and returns numpy arrays and frozen dataclasses. Signs: ``Q`` is the net
+OUTflow of a node (``Q = +K p``), Darcy ``v = -K grad p``, ``dV > 0`` in extension. Units SI:
+pressure [Pa], permeability [m^2], mobility ``k / mu`` [m^2/(Pa s)], conductance [m^3/(Pa s)],
+volume [m^3], mass [kg], time [s].
 """
 
-from fluid.boundary import BoreholePressure, InflowBC, PressureBC
-from fluid.flow import DarcyFlow, MassBalance, StepReport, steady_pressure
-from fluid.operator import FlowOperator, flow_operator, stiffness_weights, triangle_gradients
-from fluid.schemes import BACKWARD_EULER, CRANK_NICOLSON, Diagonal, Explicit, Theta
-from fluid.storage import IdealGas, Liquid, pore_volume
+from .boundary import BoreholePressure, InflowBC, PressureBC
+from .flow import DarcyFlow, MassBalance, StepReport, steady_pressure
+from .operator import FlowOperator, flow_operator, stiffness_weights, triangle_gradients
+from .schemes import BACKWARD_EULER, CRANK_NICOLSON, Diagonal, Explicit, Theta
+from .storage import IdealGas, Liquid, pore_volume
 
 __all__ = [
     "BACKWARD_EULER",

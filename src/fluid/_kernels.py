@@ -1,6 +1,6 @@
 """Numba kernels of the vertex-centred Darcy scheme (private; plain arrays in and out).
 
-Notation shared by all kernels (DESIGN 1.6, docs/fluid.md):
+Notation shared by all kernels (docs/design.md, fluid, docs/fluid.md):
 
 - ``indptr, nbr, cond``: node-to-neighbour CSR of the flow operator. For node ``a`` the entries
   ``e in indptr[a]:indptr[a + 1]`` name a neighbour ``b = nbr[e]`` and the side conductance
@@ -22,15 +22,11 @@ entries: results do not depend on the number of threads.
 
 from __future__ import annotations
 
-import os
 from contextlib import contextmanager
 
 import numba
 import numpy as np
 from numba import njit, prange
-
-if "NUMBA_THREADING_LAYER" not in os.environ:
-    numba.config.THREADING_LAYER = "omp"
 
 LIQUID = 0
 GAS = 1

@@ -24,13 +24,14 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 from scipy.sparse.csgraph import connected_components
 
-from fluid import _kernels
-from fluid.boundary import InflowBC, PressureBC
-from fluid.operator import FlowOperator, flow_operator
-from fluid.schemes import Diagonal, Explicit, Theta
-from fluid.storage import IdealGas, Liquid
-from fluid.storage import pore_volume as lumped_pore_volume
-from geometry.mesh import TriangleMesh
+from particle_lattice.geometry.mesh import TriangleMesh
+
+from . import _kernels
+from .boundary import InflowBC, PressureBC
+from .operator import FlowOperator, flow_operator
+from .schemes import Diagonal, Explicit, Theta
+from .storage import IdealGas, Liquid
+from .storage import pore_volume as lumped_pore_volume
 
 __all__ = ["DarcyFlow", "MassBalance", "StepReport", "steady_pressure"]
 
@@ -301,15 +302,14 @@ class DarcyFlow:
         Parameters
         ----------
         method : {"gershgorin", "spectral"}
-            ``"gershgorin"`` (default, DESIGN 1.6): ``min_a 2 S_a / R_a`` over free nodes, a
-            guaranteed bound (see `fluid._kernels.gershgorin_steps`); for the liquid
-            ``min_a V_a / (B sum_b |C_ab|)``. It is conservative by the shape of the top
-            mode: 25 % on a triangular lattice, about 30-40 % on packings.
-            ``"spectral"``: ``2 / lambda`` with ``lambda`` the Lanczos (``eigsh``) estimate of
-            the largest eigenvalue of ``S^-1/2 K_ff S^-1/2`` plus its residual norm (an upper
-            bound of the eigenvalue found), with ``K`` linearised at the current state for a
-            gas (side densities frozen). Sharp to the Lanczos tolerance; cached for a liquid
-            while permeability and pore volume are unchanged.
+            ``"gershgorin"`` (default, docs/design.md, fluid): ``min_a 2 S_a / R_a`` over free
+            nodes, a guaranteed bound (see `fluid._kernels.gershgorin_steps`); for the liquid
+            ``min_a V_a / (B sum_b |C_ab|)``. It is conservative by the shape of the top mode: 25 %
+            on a triangular lattice, about 30-40 % on packings. ``"spectral"``: ``2 / lambda`` with
+            ``lambda`` the Lanczos (``eigsh``) estimate of the largest eigenvalue of ``S^-1/2 K_ff
+            S^-1/2`` plus its residual norm (an upper bound of the eigenvalue found), with ``K``
+            linearised at the current state for a gas (side densities frozen). Sharp to the Lanczos
+            tolerance; cached for a liquid while permeability and pore volume are unchanged.
 
         Returns ``inf`` when no free node has a flow.
         """

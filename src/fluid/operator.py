@@ -1,4 +1,4 @@
-"""The nodal flow operator of DESIGN 1.6: side conductances, matrix-free application, matrix.
+"""The nodal flow operator (docs/design.md, fluid): side conductances, application, matrix.
 
 Per triangle the pressure gradient comes from Gauss' theorem with side-midpoint values
 (`triangle_gradients`); for a counter-clockwise triangle with outward side vectors ``N_k``
@@ -26,8 +26,9 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.sparse as sp
 
-from fluid import _kernels
-from geometry.mesh import TriangleMesh
+from particle_lattice.geometry.mesh import TriangleMesh
+
+from . import _kernels
 
 __all__ = ["FlowOperator", "flow_operator", "stiffness_weights", "triangle_gradients"]
 

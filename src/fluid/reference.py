@@ -28,7 +28,7 @@ from skfem import (
 )
 from skfem.helpers import dot, grad
 
-from geometry.mesh import TriangleMesh
+from particle_lattice.geometry.mesh import TriangleMesh
 
 __all__ = [
     "p1_mass",

@@ -1,8 +1,8 @@
 """Time-stepping schemes of `DarcyFlow`: explicit, the seed's diagonal scheme, implicit theta.
 
 A scheme is a small frozen description; `DarcyFlow.advance` carries it out. All three move
-fluid mass between nodes with the flow operator (DESIGN 1.6) and get the pressure back from
-the equation of state.
+fluid mass between nodes with the flow operator (docs/design.md, fluid) and get the pressure back
+from the equation of state.
 
 - `Explicit`: forward Euler, conditionally stable. The stable step comes from Gershgorin's
   theorem per node (`DarcyFlow.stable_time_step`); a requested step above it is sub-cycled

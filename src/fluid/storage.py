@@ -1,8 +1,8 @@
 """Pore fluids (compressible liquid, ideal gas) and the lumped nodal pore volume.
 
-Storage law of DESIGN 1.6 (seed eq. 25, Biot coefficient 1, incompressible grains):
-``dp = -B [Q dt / V + dV / V]`` with ``Q`` the net outflow [m^3/s], ``V`` the nodal pore volume
-[m^3] (``dV > 0`` in extension) and ``B = rho dp/drho`` the fluid bulk modulus [Pa]. It is
+Storage law of the fluid (docs/design.md, fluid; seed eq. 25, Biot coefficient 1, incompressible
+grains): ``dp = -B [Q dt / V + dV / V]`` with ``Q`` the net outflow [m^3/s], ``V`` the nodal pore
+volume [m^3] (``dV > 0`` in extension) and ``B = rho dp/drho`` the fluid bulk modulus [Pa]. It is
 integrated in mass form: each node holds the fluid mass ``rho(p) V`` and the schemes move mass
 between nodes, so the balance closes to round-off; the equation of state gives ``p`` back.
 """
@@ -13,8 +13,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from fluid import _kernels
-from geometry.mesh import TriangleMesh
+from particle_lattice.geometry.mesh import TriangleMesh
+
+from . import _kernels
 
 __all__ = ["IdealGas", "Liquid", "pore_volume"]
 

@@ -7,8 +7,8 @@ centres. It imports none of ``solid``, ``fluid`` or ``coupling``; it returns pla
 arrays and frozen dataclasses. Units SI.
 """
 
-from geometry.bonding import find_bonds, morton_order
-from geometry.grains import (
+from .bonding import find_bonds, morton_order
+from .grains import (
     INTER_GRAIN,
     INTRA_GRAIN,
     classify_bonds,
@@ -16,7 +16,7 @@ from geometry.grains import (
     grain_solidity,
     grow_grains,
 )
-from geometry.joints import (
+from .joints import (
     JointSet,
     assign_joint_class,
     bonds_crossing,
@@ -24,10 +24,10 @@ from geometry.joints import (
     remove_crossing_bonds,
     segments_intersect,
 )
-from geometry.mesh import TriangleMesh, delaunay_mesh
-from geometry.packing import Packing, square_lattice, triangular_lattice
-from geometry.random_packing import RECOMMENDED_BOND_GAP, random_packing
-from geometry.regions import (
+from .mesh import TriangleMesh, delaunay_mesh
+from .packing import Packing, square_lattice, triangular_lattice
+from .random_packing import RECOMMENDED_BOND_GAP, random_packing
+from .regions import (
     boundary_strip,
     remove_in_circles,
     select_annulus,

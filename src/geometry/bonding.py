@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial import cKDTree
 
-from geometry.packing import Packing
+from .packing import Packing
 
 
 def find_bonds(packing: Packing, gap_tolerance: float = 1e-6) -> np.ndarray:
@@ -29,7 +29,7 @@ def find_bonds(packing: Packing, gap_tolerance: float = 1e-6) -> np.ndarray:
         raise ValueError(f"gap_tolerance must be in [0, 1], got {gap_tolerance!r}")
     if packing.n < 2:
         return np.zeros((0, 2), dtype=np.int64)
-    pos, rad = packing.positions, packing.radii
+    pos, rad = packing.position, packing.radius
     tree = cKDTree(pos)
     reach = 2.0 * rad.max() * (1.0 + gap_tolerance)
     pairs = tree.query_pairs(reach, output_type="ndarray").astype(np.int64)

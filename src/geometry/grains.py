@@ -1,4 +1,4 @@
-"""Macro-particles (grains) grown over the bond graph of a packing (DESIGN 1.8).
+"""Macro-particles (grains) grown over the bond graph of a packing (docs/design.md).
 
 A grain is a connected set of disks. `grow_grains` places seed disks at random and grows every
 grain, one disk at a time, over the bond graph (the pairs of `geometry.find_bonds`, on a
@@ -21,7 +21,7 @@ from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import connected_components
 from scipy.spatial import ConvexHull, QhullError, cKDTree
 
-from geometry.packing import Packing
+from .packing import Packing
 
 #: Bond class of a bond whose two disks belong to the same grain (`classify_bonds`).
 INTRA_GRAIN = np.uint8(0)
@@ -196,7 +196,7 @@ def grow_grains(
 ) -> np.ndarray:
     """Partition a packing into connected grains grown from random seeds over its bonds.
 
-    Random process (DESIGN 1.8):
+    Random process (docs/design.md, blasting and granular flow):
 
     1. Seeds: ``n_grains`` distinct disks drawn uniformly at random (``seed``), or the disks
        ``seeds`` given explicitly. Each seed starts its own grain.
@@ -255,7 +255,7 @@ def grow_grains(
     >>> int(grain.max()) + 1
     20
     """
-    positions = packing.positions if isinstance(packing, Packing) else packing
+    positions = packing.position if isinstance(packing, Packing) else packing
     positions = np.ascontiguousarray(positions, dtype=np.float64)
     if positions.ndim != 2 or positions.shape[1] != 2:
         raise ValueError(f"positions must have shape (n, 2), got {positions.shape}")

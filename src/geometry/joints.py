@@ -3,7 +3,7 @@
 A `JointSet` is a family of parallel lines (spacing, dip, offset) along which a fraction
 ``persistence`` of the trace is open joint and the rest intact rock bridges. Its `segments` in
 a rectangular domain, an array ``(k, 2, 2)`` of segment end points, are what the rest of the
-code uses: for plotting, for the fluid (a later issue) and for the bonds, via
+code uses: for plotting, for the fluid and for the bonds, via
 `bonds_crossing` (which bond centre-to-centre segments intersect a joint segment),
 `assign_joint_class` (give those bonds a joint bond class: zero tensile strength and cohesion,
 a joint friction angle) and `remove_crossing_bonds`. Units SI: [m], angles in degrees.

@@ -1,10 +1,10 @@
 """Triangle mesh of particle centres: Delaunay triangulation, side and dual-cell geometry.
 
-The fluid of DESIGN 1.6 lives on the Delaunay triangulation of the disk centres. Triangles that
-span holes, boreholes and free boundaries are removed by the criterion of `delaunay_mesh`; the
-remaining triangles define sides (the lines along which permeability lives), barycentric
-(one-third) nodal areas, and the dual cells whose faces carry the pore-pressure tractions of
-DESIGN 1.7. All arrays are plain numpy (float64, int64 indices) in a frozen `TriangleMesh`.
+The fluid (docs/design.md, fluid) lives on the Delaunay triangulation of the disk centres. Triangles
+that span holes, boreholes and free boundaries are removed by the criterion of `delaunay_mesh`; the
+remaining triangles define sides (the lines along which permeability lives), barycentric (one-third)
+nodal areas, and the dual cells whose faces carry the pore-pressure tractions of the coupling
+(docs/design.md). All arrays are plain numpy (float64, int64 indices) in a frozen `TriangleMesh`.
 
 Conventions
 -----------
@@ -27,7 +27,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial import Delaunay, cKDTree
 
-from geometry.packing import Packing
+from .packing import Packing
 
 __all__ = ["TriangleMesh", "delaunay_mesh"]
 
@@ -237,7 +237,7 @@ def delaunay_mesh(
     TriangleMesh
     """
     if isinstance(packing, Packing):
-        pts, radii = packing.positions, packing.radii
+        pts, radii = packing.position, packing.radius
     else:
         pts = np.ascontiguousarray(packing, dtype=np.float64)
         radii = None

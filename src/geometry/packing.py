@@ -9,45 +9,47 @@ import numpy as np
 
 @dataclass(frozen=True)
 class Packing:
-    """Positions and radii of a set of disks (no dynamics).
+    """Centres and radii of a set of disks (no dynamics).
+
+    The field names match `solid.Particles` (``position``, ``radius``).
 
     Parameters
     ----------
-    positions : ndarray, shape (n, 2)
+    position : ndarray, shape (n, 2)
         Disk centres [m].
-    radii : ndarray, shape (n,)
+    radius : ndarray, shape (n,)
         Disk radii [m], all > 0.
     """
 
-    positions: np.ndarray
-    radii: np.ndarray
+    position: np.ndarray
+    radius: np.ndarray
 
     def __post_init__(self):
-        pos = np.ascontiguousarray(self.positions, dtype=np.float64)
-        rad = np.ascontiguousarray(self.radii, dtype=np.float64)
+        pos = np.ascontiguousarray(self.position, dtype=np.float64)
+        rad = np.ascontiguousarray(self.radius, dtype=np.float64)
         if pos.ndim != 2 or pos.shape[1] != 2:
-            raise ValueError(f"positions must have shape (n, 2), got {pos.shape}")
+            raise ValueError(f"position must have shape (n, 2), got {pos.shape}")
         if rad.shape != (pos.shape[0],):
-            raise ValueError(f"radii must have shape ({pos.shape[0]},), got {rad.shape}")
+            raise ValueError(f"radius must have shape ({pos.shape[0]},), got {rad.shape}")
         if rad.size and not np.all(rad > 0):
-            raise ValueError(f"radii must be > 0 (min {rad.min():g})")
+            raise ValueError(f"radius must be > 0 (min {rad.min():g})")
         if not np.all(np.isfinite(pos)):
-            raise ValueError("positions must be finite")
-        object.__setattr__(self, "positions", pos)
-        object.__setattr__(self, "radii", rad)
+            raise ValueError("position must be finite")
+        object.__setattr__(self, "position", pos)
+        object.__setattr__(self, "radius", rad)
 
     @property
     def n(self) -> int:
         """Number of disks."""
-        return self.positions.shape[0]
+        return self.position.shape[0]
 
     def subset(self, index: np.ndarray) -> Packing:
         """Return the packing of the disks ``index`` (boolean mask or integer indices)."""
-        return Packing(self.positions[index], self.radii[index])
+        return Packing(self.position[index], self.radius[index])
 
     def bounds(self) -> tuple[float, float, float, float]:
         """Return ``(xmin, xmax, ymin, ymax)`` of the disk centres [m]."""
-        p = self.positions
+        p = self.position
         return (
             float(p[:, 0].min()),
             float(p[:, 0].max()),

@@ -14,8 +14,8 @@ import numpy as np
 from numba import njit
 from scipy.spatial import cKDTree
 
-from geometry.bonding import morton_order
-from geometry.packing import Packing
+from .bonding import morton_order
+from .packing import Packing
 
 #: Recommended relative gap tolerance for `geometry.find_bonds` on a `random_packing`: pairs
 #: whose gap is at most 1 % of the sum of their radii are bonded. With it the interior mean
@@ -641,4 +641,4 @@ def _insert_area(x, r0, s, area_to_add, r_lo, r_hi, width, height, rng):
 
 def packing_fraction(packing: Packing, width: float, height: float) -> float:
     """Fraction of the rectangle ``[0, width] x [0, height]`` [m] covered by the disks."""
-    return float(np.sum(np.pi * packing.radii**2) / (width * height))
+    return float(np.sum(np.pi * packing.radius**2) / (width * height))

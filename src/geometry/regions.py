@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from geometry.packing import Packing
+from .packing import Packing
 
 
 def remove_in_circles(packing: Packing, centres, radii) -> tuple[Packing, np.ndarray]:
@@ -31,7 +31,7 @@ def remove_in_circles(packing: Packing, centres, radii) -> tuple[Packing, np.nda
         raise ValueError(f"circle radii must be > 0, got min {r.min():g}")
     inside = np.zeros(packing.n, dtype=bool)
     for ck, rk in zip(c, r, strict=True):
-        inside |= np.sum((packing.positions - ck) ** 2, axis=1) < rk * rk
+        inside |= np.sum((packing.position - ck) ** 2, axis=1) < rk * rk
     kept = np.flatnonzero(~inside)
     return packing.subset(kept), kept
 
@@ -68,7 +68,7 @@ def boundary_strip(points, side: str, width: float) -> np.ndarray:
     """
     if width < 0:
         raise ValueError(f"width must be >= 0, got {width!r}")
-    p = points.positions if isinstance(points, Packing) else np.asarray(points, dtype=float)
+    p = points.position if isinstance(points, Packing) else np.asarray(points, dtype=float)
     x, y = p[:, 0], p[:, 1]
     tests = {
         "left": x <= x.min() + width,

@@ -1,4 +1,4 @@
-"""2D particle lattice: bonded disks with rotation, yield, separation (DESIGN 1.1-1.5).
+"""2D particle lattice: bonded disks with rotation, yield and separation (docs/design.md).
 
 ``solid`` owns the mechanical state (`Particles`, `Bonds`, `BondClass`), the bond law and the
 leapfrog stepping (`LatticeModel`), the stable time step, energy bookkeeping and the continuum
@@ -7,16 +7,8 @@ relations of regular lattices. It imports ``geometry`` at most, never ``fluid`` 
 force is the force of j on i; moments and spins counter-clockwise positive.
 """
 
-import os
-
-import numba
-
-if "NUMBA_THREADING_LAYER" not in os.environ:
-    # tbb adds 17-127 us per parallel loop on these machines; omp about 2 us (DESIGN 2).
-    numba.config.THREADING_LAYER = "omp"
-
-from solid.contacts import ContactLaw, ContactState, Wall  # noqa: E402
-from solid.continuum import (  # noqa: E402
+from .contacts import ContactLaw, ContactState, Wall
+from .continuum import (
     LatticeModuli,
     MicroParameters,
     square_lattice_moduli,
@@ -25,15 +17,15 @@ from solid.continuum import (  # noqa: E402
     triangular_lattice_moduli,
     triangular_micro_parameters,
 )
-from solid.linear import assemble_damping, assemble_stiffness, mass_vector  # noqa: E402
-from solid.model import (  # noqa: E402
+from .linear import assemble_damping, assemble_stiffness, mass_vector
+from .model import (
     DEFAULT_SAFETY,
     EnergyReport,
     LatticeModel,
     SimulationDiverged,
     UnstableTimeStep,
 )
-from solid.state import (  # noqa: E402
+from .state import (
     HOLD_ALL,
     HOLD_ROTATION,
     HOLD_X,
@@ -49,7 +41,7 @@ from solid.state import (  # noqa: E402
     Bonds,
     Particles,
 )
-from solid.timestep import critical_time_step, stable_time_step  # noqa: E402
+from .timestep import critical_time_step, stable_time_step
 
 __all__ = [
     "DEFAULT_SAFETY",

@@ -8,7 +8,7 @@ Python. Contacts and walls live in this module too: numba's cache only checks th
 function it compiled, so kernels that `advance` calls must share its file to be recompiled
 when they change.
 
-Symbols (DESIGN 1.2, 1.4), for bond b = (i, j):
+Symbols (docs/design.md, bonds and motion), for bond b = (i, j):
     d, n, s      length, unit normal i->j, tangent (-n_y, n_x)
     ai, aj       lever arms d r_i/(r_i+r_j), d r_j/(r_i+r_j)
     g            v_j - v_i - (ai w_i + aj w_j) s   (relative velocity at the contact)
@@ -37,7 +37,7 @@ MODE_SHEAR = 2
 
 @njit(cache=True, inline="always")
 def bond_law(fn, fs, m, gn, gs, dw, d, inv_d, dt, kn, ks, kr, f_t, coh, tan_phi, alpha, state):
-    """Rate-form elastic update and Mohr-Coulomb yield of one bond (DESIGN 1.2).
+    """Rate-form elastic update and Mohr-Coulomb yield of one bond (docs/design.md, bonds).
 
     Parameters are the co-rotated stored forces ``fn, fs`` [N] and moment ``m`` [N m], the
     relative contact velocity ``gn, gs`` [m/s], the relative spin ``dw = w_j - w_i`` [rad/s],
@@ -622,8 +622,9 @@ def build_csr(n_particles, bond_i, bond_j):
     return offsets, entries
 
 
-# --- Non-bonded contacts and walls (DESIGN 1.3) ----------------------------------------
-# Numba kernels of non-bonded contacts and walls (private, array-only; DESIGN 1.3).
+# --- Non-bonded contacts and walls (docs/design.md, contacts and walls) -----------------------
+# Numba kernels of non-bonded contacts and walls (private, array-only; docs/design.md, contacts and
+# walls).
 #
 # Contacts: a Verlet list of pairs ``(i, j)``, ``i < j``, whose gap is below the skin, built by a
 # cell list and sorted by ``(i, j)``; a pair that is also a bond carries the bond index and is
@@ -1277,8 +1278,8 @@ def advance(
         done += 1
         if track_energy:
             # Entries 12 + q hold what belongs after the energy report at the time of this
-            # step's particle pass (DESIGN: leapfrog energy at t uses v(t -+ dt/2)); they move
-            # into entry q at the next step.
+            # step's particle pass (docs/design.md, motion and time step: leapfrog energy at t uses
+            # v(t -+ dt/2)); they move into entry q at the next step.
             for q in range(12):
                 energy_totals[q] += energy_totals[12 + q]
                 energy_totals[12 + q] = 0.0

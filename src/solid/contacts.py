@@ -1,4 +1,4 @@
-"""Non-bonded contacts and walls (DESIGN 1.3): the contact law, wall segments, contact state.
+"""Non-bonded contacts and walls (docs/design.md): the contact law, wall segments, contact state.
 
 Sign conventions as for bonds: the contact force is the force of j on i, its normal part is
 positive in tension (so contact normal forces are <= 0: no tension). Units SI.
@@ -10,7 +10,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from solid import _kernels
+from . import _kernels
 
 
 @dataclass(frozen=True)

@@ -1,4 +1,4 @@
-"""Continuum relations of regular bonded-particle lattices (DESIGN 1.5).
+"""Continuum relations of regular bonded-particle lattices (docs/design.md, continuum relations).
 
 This module owns the closed-form link between the micro parameters of a regular lattice of
 equal bonded disks (bond springs ``Kn, Ks, Kr`` [N/m], radius, thickness, particle density) and
@@ -8,9 +8,9 @@ from the figures a user sets (E, nu, density, strengths) to micro parameters; an
 Bloch dispersion relation of the lattice with rotations. It imports numpy only, holds no
 state, and returns frozen dataclasses and numpy arrays. Units SI.
 
-Bond model (DESIGN 1.2, linearised, equal disks of radius ``r``, spacing ``d = 2 r``, lever
-arms ``a_i = a_j = d/2``). Per bond, with ``n`` the unit vector from i to j and
-``s = (-n_y, n_x)``::
+Bond model (docs/design.md, bonds, linearised, equal disks of radius ``r``, spacing ``d = 2 r``,
+lever arms ``a_i = a_j = d/2``). Per bond, with ``n`` the unit vector from i to j and ``s = (-n_y,
+n_x)``::
 
     delta = u_j - u_i - (d/2) (theta_i + theta_j) s
     energy = 1/2 Kn (delta . n)^2 + 1/2 Ks (delta . s)^2 + 1/2 Kr d^2 (theta_j - theta_i)^2

@@ -22,7 +22,7 @@ from scipy.optimize import least_squares
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 
-from solid.state import INTACT, MODE_SHEAR, MODE_TENSILE, SEPARATED, YIELDED
+from .state import INTACT, MODE_SHEAR, MODE_TENSILE, SEPARATED, YIELDED
 
 LN2 = float(np.log(2.0))
 
@@ -42,7 +42,7 @@ def fragments(
     """Fragment of every particle: connected components of the bonds that still hold.
 
     By default only INTACT bonds connect. A YIELDED bond has lost its tensile strength and
-    cohesion (DESIGN 1.2): it carries compression and friction only, and separates at the
+    cohesion (docs/design.md, bonds): it carries compression and friction only, and separates at the
     first tension, so it is a closed crack rather than rock; the pieces it joins are separate
     fragments, held together only the way two touching blocks are. Pass
     ``connecting_states=(INTACT, YIELDED)`` to count yielded bonds as still connecting (the

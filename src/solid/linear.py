@@ -2,7 +2,7 @@
 
 Degrees of freedom of particle p are ``(u_x, u_y, theta)`` at ``3p, 3p+1, 3p+2`` (with rotation
 off: ``(u_x, u_y)`` at ``2p, 2p+1``). The linearised energy of bond (i, j) about the current
-configuration (DESIGN 1.2; no geometric stiffness of a pre-stress) is
+configuration (docs/design.md, bonds; no geometric stiffness of a pre-stress) is
 
     1/2 Kn (delta . n)^2 + 1/2 Ks (delta . s)^2 + 1/2 Kr d^2 (theta_j - theta_i)^2,
     delta = u_j - u_i - (a_i theta_i + a_j theta_j) s,
@@ -15,7 +15,7 @@ from __future__ import annotations
 import numpy as np
 import scipy.sparse as sp
 
-from solid.state import HOLD_ROTATION, HOLD_X, HOLD_Y, SEPARATED, BondClassTable, Bonds, Particles
+from .state import HOLD_ROTATION, HOLD_X, HOLD_Y, SEPARATED, BondClassTable, Bonds, Particles
 
 
 def _bond_vectors(position, radius, bi, bj, rotation):

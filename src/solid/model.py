@@ -6,10 +6,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from geometry import Packing, find_bonds, morton_order
-from solid import _kernels
-from solid.contacts import ContactLaw, ContactState, Wall, contact_omega2_bound
-from solid.state import (
+from particle_lattice.geometry import Packing, find_bonds, morton_order
+
+from . import _kernels
+from .contacts import ContactLaw, ContactState, Wall, contact_omega2_bound
+from .state import (
     HOLD_ALL,
     HOLD_ROTATION,
     HOLD_X,
@@ -20,7 +21,7 @@ from solid.state import (
     Bonds,
     Particles,
 )
-from solid.timestep import stable_time_step
+from .timestep import stable_time_step
 
 DEFAULT_SAFETY = 0.9  # default step = DEFAULT_SAFETY * predicted stable step
 
@@ -207,7 +208,7 @@ class LatticeModel:
         Particles are put in Morton order when ``reorder`` (keeps bonded neighbours close in
         memory); ``model.order`` maps new to original indices.
         """
-        order = morton_order(packing.positions) if reorder else np.arange(packing.n)
+        order = morton_order(packing.position) if reorder else np.arange(packing.n)
         packing = packing.subset(order)
         classes = bond_class if isinstance(bond_class, list | tuple) else [bond_class]
         particles = Particles.from_packing(packing, density, thickness)
@@ -236,7 +237,7 @@ class LatticeModel:
         return bool(self.viscosity and self.classes.viscous)
 
     def stable_time_step(self) -> float:
-        """Predicted stable step [s] (Gershgorin bound, DESIGN 1.4), cached per topology.
+        """Predicted stable step [s] (Gershgorin bound, docs/design.md), cached per topology.
 
         With local damping ``alpha`` the bound is divided by ``sqrt(1 + alpha)``.
         """
@@ -361,7 +362,7 @@ class LatticeModel:
         _kernels.bond_pass(
             self.time, dt, p.position, p.velocity, p.spin, p.radius, b.i, b.j, b.bond_class,
             b.force, b.moment, b.state, b.mode, b.time_yield, b.time_separation, c.kn, c.ks,
-            c.kr, c.eta_n, c.eta_s, c.eta_r, c.tensile_strength, c.cohesion, c.tan_phi,
+            c.kr, c.eta_n, c.eta_s, c.eta_r, c.tensile_force, c.cohesion_force, c.tan_phi,
             c.alpha, self.rotation, self.viscous, self._out, self._bond_blocks, self._vis_prev,
             self.track_energy and self.viscous, parallel,
         )  # fmt: skip
@@ -415,12 +416,12 @@ class LatticeModel:
         k = self.contacts
         has_contacts = self.contact_law is not None
         self.time, done, rebuild = _kernels.advance(
-            n, self.time, self.time_step, p.position, p.velocity, p.rotation, p.spin, p.radius,
+            n, self.time, self.time_step, p.position, p.velocity, p.angle, p.spin, p.radius,
             p.mass, p.inertia, p.applied_force, p.applied_torque, p.constraint,
             float(self.gravity[0]), float(self.gravity[1]), float(self.local_damping),
             offsets, entries, b.i, b.j, b.bond_class, b.force, b.moment, b.state, b.mode,
             b.time_yield, b.time_separation, c.kn, c.ks, c.kr, c.eta_n, c.eta_s, c.eta_r,
-            c.tensile_strength, c.cohesion, c.tan_phi, c.alpha, self.rotation, self.viscous,
+            c.tensile_force, c.cohesion_force, c.tan_phi, c.alpha, self.rotation, self.viscous,
             self.track_energy, self._out, self._bond_blocks, self._particle_blocks, self._energy,
             self._use_parallel(), has_contacts, k.i, k.j, k.bond, k.shear_force,
             k.rolling_moment, self._c_params, k.out, k.offsets, k.entries, k.energy_blocks,
@@ -607,10 +608,10 @@ class LatticeModel:
     def reorder(self) -> np.ndarray:
         """Put the particles back in Morton order of their current positions.
 
-        Granular flows scatter neighbours in memory; re-sorting restores locality (DESIGN 2).
-        Bonds, contact histories and wall histories follow their particles; ``self.order``
-        keeps mapping current indices to the original packing. Returns the permutation
-        applied (new index k holds the particle that was at ``perm[k]``).
+        Granular flows scatter neighbours in memory; re-sorting restores locality (docs/design.md,
+        architecture). Bonds, contact histories and wall histories follow their particles;
+        ``self.order`` keeps mapping current indices to the original packing. Returns the
+        permutation applied (new index k holds the particle that was at ``perm[k]``).
         """
         perm = morton_order(self.particles.position)
         inverse = np.empty_like(perm)

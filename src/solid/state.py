@@ -1,10 +1,10 @@
 """State of the particle lattice: particles, bonds and bond classes as structure-of-arrays.
 
-Sign conventions (DESIGN 1.2): for a bond ``(i, j)`` the unit normal ``n`` points from i to j
-and the tangent is ``s_hat = (-n_y, n_x)``. The stored bond force is the force that j exerts on
-i, in the global frame; i receives ``+F`` and j receives ``-F``. Its normal component
-``F . n`` is positive in tension. The stored moment ``M`` acts on i (j receives ``-M``),
-counter-clockwise positive. Units SI: [m], [m/s], [rad], [rad/s], [kg], [kg m^2], [N], [N m].
+Sign conventions (docs/design.md, bonds): for a bond ``(i, j)`` the unit normal ``n`` points from i
+to j and the tangent is ``s_hat = (-n_y, n_x)``. The stored bond force is the force that j exerts on
+i, in the global frame; i receives ``+F`` and j receives ``-F``. Its normal component ``F . n`` is
+positive in tension. The stored moment ``M`` acts on i (j receives ``-M``), counter-clockwise
+positive. Units SI: [m], [m/s], [rad], [rad/s], [kg], [kg m^2], [N], [N m].
 """
 
 from __future__ import annotations
@@ -13,7 +13,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from geometry import Packing
+from particle_lattice.geometry import Packing
 
 # Bond states (``Bonds.state``).
 INTACT = np.int8(0)
@@ -43,7 +43,7 @@ class Particles:
         Centres [m].
     velocity : ndarray (n, 2)
         Velocities [m/s]; in the leapfrog scheme, at the half step ``t - dt/2``.
-    rotation : ndarray (n,)
+    angle : ndarray (n,)
         Rotation angles [rad], counter-clockwise positive.
     spin : ndarray (n,)
         Angular velocities about z [rad/s] (half step, like ``velocity``).
@@ -63,7 +63,7 @@ class Particles:
 
     position: np.ndarray
     velocity: np.ndarray
-    rotation: np.ndarray
+    angle: np.ndarray
     spin: np.ndarray
     radius: np.ndarray
     mass: np.ndarray
@@ -92,12 +92,12 @@ class Particles:
         _check_positive("density", density)
         _check_positive("thickness", thickness)
         n = packing.n
-        r = packing.radii.copy()
+        r = packing.radius.copy()
         mass = density * np.pi * r * r * thickness
         return cls(
-            position=packing.positions.copy(),
+            position=packing.position.copy(),
             velocity=np.zeros((n, 2)),
-            rotation=np.zeros(n),
+            angle=np.zeros(n),
             spin=np.zeros(n),
             radius=r,
             mass=mass,
@@ -119,7 +119,7 @@ class Particles:
 _PARTICLE_FIELDS = (
     "position",
     "velocity",
-    "rotation",
+    "angle",
     "spin",
     "radius",
     "mass",
@@ -132,7 +132,7 @@ _PARTICLE_FIELDS = (
 
 @dataclass(frozen=True)
 class BondClass:
-    """Micro parameters of one class of bonds (DESIGN 1.2).
+    """Micro parameters of one class of bonds (docs/design.md, bonds).
 
     Parameters
     ----------
@@ -144,9 +144,10 @@ class BondClass:
         ``Kr`` [N/m] (>= 0); the moment stiffness is ``d^2 Kr`` [N m/rad].
     normal_viscosity, shear_viscosity, rotational_viscosity : float
         ``eta_n, eta_s, eta_r`` [N s/m] (>= 0); the moment viscosity is ``d^2 eta_r``.
-    tensile_strength : float
-        Tension cut-off ``f_T`` [N] (>= 0; ``inf`` for unbreakable bonds).
-    cohesion : float
+    tensile_force : float
+        Tension cut-off ``f_T`` [N] (>= 0; ``inf`` for unbreakable bonds): a force, the bond's
+        tensile strength times its cross-section (`solid.continuum` turns stresses into it).
+    cohesion_force : float
         Shear strength at zero normal force ``C`` [N] (>= 0; ``inf`` for unbreakable).
     friction_angle : float
         ``phi`` [deg], in ``[0, 90)``.
@@ -160,8 +161,8 @@ class BondClass:
     normal_viscosity: float = 0.0
     shear_viscosity: float = 0.0
     rotational_viscosity: float = 0.0
-    tensile_strength: float = np.inf
-    cohesion: float = np.inf
+    tensile_force: float = np.inf
+    cohesion_force: float = np.inf
     friction_angle: float = 30.0
     moment_factor: float = 0.0
 
@@ -175,7 +176,7 @@ class BondClass:
             "rotational_viscosity",
         ):
             _check_range(name, getattr(self, name), 0.0, np.inf)
-        for name in ("tensile_strength", "cohesion"):
+        for name in ("tensile_force", "cohesion_force"):
             v = getattr(self, name)
             if not (v >= 0.0):  # inf allowed, nan refused
                 raise ValueError(f"{name} must be >= 0 [N] (inf for unbreakable), got {v!r}")
@@ -193,8 +194,8 @@ class BondClass:
             normal_stiffness=micro.kn,
             shear_stiffness=micro.ks,
             rotational_stiffness=micro.kr,
-            tensile_strength=micro.tensile_force,
-            cohesion=micro.cohesion_force,
+            tensile_force=micro.tensile_force,
+            cohesion_force=micro.cohesion_force,
             friction_angle=float(np.degrees(np.arctan(micro.tan_friction))),
             moment_factor=moment_factor,
             **viscosities,
@@ -242,8 +243,8 @@ class BondClassTable:
     eta_n: np.ndarray
     eta_s: np.ndarray
     eta_r: np.ndarray
-    tensile_strength: np.ndarray
-    cohesion: np.ndarray
+    tensile_force: np.ndarray
+    cohesion_force: np.ndarray
     tan_phi: np.ndarray
     alpha: np.ndarray
 
@@ -264,8 +265,8 @@ class BondClassTable:
             eta_n=arr("normal_viscosity"),
             eta_s=arr("shear_viscosity"),
             eta_r=arr("rotational_viscosity"),
-            tensile_strength=arr("tensile_strength"),
-            cohesion=arr("cohesion"),
+            tensile_force=arr("tensile_force"),
+            cohesion_force=arr("cohesion_force"),
             tan_phi=arr("friction_angle", lambda v: np.tan(np.radians(v))),
             alpha=arr("moment_factor"),
         )

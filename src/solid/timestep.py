@@ -1,4 +1,4 @@
-"""Stable time step of the explicit leapfrog scheme (DESIGN 1.4).
+"""Stable time step of the explicit leapfrog scheme (docs/design.md, motion and time step).
 
 For an undamped linear system the leapfrog scheme is stable for ``dt < 2 / omega_max``; with
 velocity-proportional damping evaluated at the lagged half step (as the bond viscosity is here)
@@ -13,8 +13,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from solid.linear import gershgorin_bound
-from solid.state import BondClassTable, Bonds, Particles
+from .linear import gershgorin_bound
+from .state import BondClassTable, Bonds, Particles
 
 
 def critical_time_step(omega_max: float, damping_rate: float = 0.0) -> float:

@@ -1,5 +1,5 @@
 """Ready-made scenes that compose geometry and solid (and later fluid) for one experiment.
 
 `coupling.scenes.block_caving`: loose macro-particles discharged through a trapdoor
-(issue 4 section 4, seed "Granular flow").
+(seed "Granular flow").
 """

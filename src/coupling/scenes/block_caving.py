@@ -1,8 +1,9 @@
-"""Block caving: loose macro-particles discharged through a trapdoor (issue 4 section 4).
+"""Block caving: loose macro-particles discharged through a trapdoor (seed "Granular flow").
 
-The scene of the seed's "Granular flow" section (DESIGN 1.8). A box (two side walls and a bottom
-made of three segments) is filled with loose, randomly shaped macro-particles; the middle
-bottom segment is a trapdoor that vanishes at ``t0`` (``solid.Wall(remove_at=t0)``).
+The scene of the seed's "Granular flow" section (docs/design.md, blasting and granular flow). A box
+(two side walls and a bottom made of three segments) is filled with loose, randomly shaped
+macro-particles; the middle bottom segment is a trapdoor that vanishes at ``t0``
+(``solid.Wall(remove_at=t0)``).
 
 Construction (`build_scene`):
 
@@ -49,8 +50,7 @@ import numpy as np
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 
-import geometry
-import solid
+from particle_lattice import geometry, solid
 
 GRAVITY = 9.81  # [m/s^2]
 
@@ -183,9 +183,9 @@ class Scene:
     Attributes
     ----------
     config : BlockCavingConfig
-    positions : ndarray (n, 2)
+    position : ndarray (n, 2)
         Disk centres [m], Morton-ordered; the box is ``[0, width] x [0, height]``.
-    radii : ndarray (n,)
+    radius : ndarray (n,)
         Disk radii [m].
     grain : ndarray (n,)
         Grain index of every disk, ``0 .. n_grains - 1``.
@@ -204,8 +204,8 @@ class Scene:
     """
 
     config: BlockCavingConfig
-    positions: np.ndarray
-    radii: np.ndarray
+    position: np.ndarray
+    radius: np.ndarray
     grain: np.ndarray
     pairs: np.ndarray
     width: float
@@ -218,7 +218,7 @@ class Scene:
     @property
     def n(self) -> int:
         """Number of elemental disks."""
-        return self.positions.shape[0]
+        return self.position.shape[0]
 
     @property
     def n_grains(self) -> int:
@@ -294,14 +294,14 @@ def build_scene(config: BlockCavingConfig | None = None) -> Scene:
     grain = np.unique(comp[old], return_inverse=True)[1].astype(np.int64)
     intra &= keep[pairs[:, 0]] & keep[pairs[:, 1]]
     kept_pairs = new_of_old[pairs[intra]]
-    radii = pk.radii[old]
+    radii = pk.radius[old]
     grain_area = np.bincount(grain, weights=np.pi * radii**2)
     grain_diameter = float(np.mean(np.sqrt(4.0 * grain_area / np.pi)))
     door_w = min(cfg.door_width * grain_diameter, 0.9 * width)
     return Scene(
         config=cfg,
-        positions=pk.positions[old].copy(),
-        radii=radii.copy(),
+        position=pk.position[old].copy(),
+        radius=radii.copy(),
         grain=grain,
         pairs=kept_pairs,
         width=float(width),
@@ -318,8 +318,8 @@ class Snapshot:
     """Positions of the disks present at ``time`` [s], with their grain and radius."""
 
     time: float
-    positions: np.ndarray
-    radii: np.ndarray
+    position: np.ndarray
+    radius: np.ndarray
     grain: np.ndarray
 
 
@@ -403,8 +403,8 @@ def _material(cfg: BlockCavingConfig, density: float, radii: np.ndarray):
         0.0,
         cfg.bond_damping_ratio,
         m_pair,
-        tensile_strength=cfg.bond_strength,
-        cohesion=cfg.bond_strength,
+        tensile_force=cfg.bond_strength,
+        cohesion_force=cfg.bond_strength,
         friction_angle=cfg.friction_angle,
     )
     return law, bond
@@ -421,8 +421,8 @@ def make_model(scene: Scene, density_factor: float = 1.0) -> solid.LatticeModel:
     """
     cfg = scene.config
     density = cfg.density * density_factor
-    law, bond = _material(cfg, density, scene.radii)
-    pk = geometry.Packing(scene.positions, scene.radii)
+    law, bond = _material(cfg, density, scene.radius)
+    pk = geometry.Packing(scene.position, scene.radius)
     particles = solid.Particles.from_packing(pk, density, cfg.thickness)
     bonds = solid.Bonds.from_pairs(scene.pairs)
     return solid.LatticeModel(
@@ -663,7 +663,7 @@ def arch_geometry(snapshot: Snapshot, scene: Scene, column: float | None = None)
     pad = scene.grain_diameter
     edges = np.arange(x0 - pad, x1 + pad + col, col)
     centres = 0.5 * (edges[1:] + edges[:-1])
-    pos, r = snapshot.positions, snapshot.radii
+    pos, r = snapshot.position, snapshot.radius
     inside = pos[:, 1] > -0.5 * scene.grain_diameter  # not discharged
     px, bottom = pos[inside, 0], pos[inside, 1] - r[inside]
     y_low = np.full(centres.size, np.nan)
