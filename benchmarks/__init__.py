@@ -5,4 +5,9 @@ Each benchmark module defines ``run(quick: bool) -> list[dict]`` returning recor
 Speed targets are stated in the module docstrings and checked here, never in the test suite.
 """
 
-BENCHMARK_MODULES: tuple[str, ...] = ("bench_solid", "bench_fluid", "bench_granular")
+BENCHMARK_MODULES: tuple[str, ...] = (
+    "bench_solid",
+    "bench_fluid",
+    "bench_granular",
+    "bench_geometry",
+)

@@ -1,7 +1,5 @@
 """Macro-particle growth: partition, connectivity, reproducibility, convexity control."""
 
-import time
-
 import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
@@ -150,15 +148,6 @@ def test_grain_solidity_of_known_shapes():
     in_hull = np.count_nonzero(x + y <= 10.0 + 1e-9)
     assert s[0] == pytest.approx(n_l / in_hull)
     assert s[1] == pytest.approx(1.0)
-
-
-def test_grow_grains_speed_2e4():
-    pk = geometry.triangular_lattice(150, 133, 0.01)
-    pairs = geometry.find_bonds(pk)
-    geometry.grow_grains(pk, pairs, 100, seed=0, convexity=0.5)  # compile or load cache
-    t0 = time.perf_counter()
-    geometry.grow_grains(pk, pairs, 100, seed=1, convexity=0.5)
-    assert time.perf_counter() - t0 < 0.5  # measured 5-20 ms
 
 
 def test_grow_grains_validation():

@@ -82,23 +82,15 @@ def timed():
         out["wall_s"] = time.perf_counter() - t0
 
 
-def available_cases() -> list[str]:
-    """Names of the case modules that exist in this installation."""
-    names = []
-    for mod in CASE_MODULES:
-        try:
-            importlib.import_module(f"particle_lattice.verification.{mod}")
-        except ModuleNotFoundError as exc:
-            if exc.name == f"particle_lattice.verification.{mod}":
-                continue
-            raise
-        names.append(mod)
-    return names
-
-
 def all_cases() -> list[str]:
-    """All case modules present, in suite order."""
-    return available_cases()
+    """All case modules, in suite order.
+
+    Every registered module must import: a missing one raises (a suite that silently drops a
+    case would pass without running it).
+    """
+    for mod in CASE_MODULES:
+        importlib.import_module(f"particle_lattice.verification.{mod}")
+    return list(CASE_MODULES)
 
 
 def run_cases(names: Iterable[str] | None = None, size: str = "full") -> list[Record]:
@@ -107,6 +99,8 @@ def run_cases(names: Iterable[str] | None = None, size: str = "full") -> list[Re
         raise ValueError(f"size must be 'small' or 'full', got {size!r}")
     records: list[Record] = []
     for mod in names or all_cases():
+        if mod not in CASE_MODULES:
+            raise ValueError(f"unknown verification case {mod!r}; known cases: {CASE_MODULES}")
         module = importlib.import_module(f"particle_lattice.verification.{mod}")
         records.extend(module.run(size=size))
     return records

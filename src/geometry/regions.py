@@ -6,9 +6,19 @@ import numpy as np
 
 from .packing import Packing
 
+#: Relative tolerance of `remove_in_circles`: a centre closer to a circle than this fraction of
+#: its radius counts as *on* the circle and is kept. Lattice sites at exactly the hole radius are
+#: then kept on every side alike, instead of being removed or kept by round-off.
+CIRCLE_TOLERANCE = 1e-9
+
 
 def remove_in_circles(packing: Packing, centres, radii) -> tuple[Packing, np.ndarray]:
-    """Remove every disk whose centre lies inside any of the given circles.
+    """Remove every disk whose centre lies strictly inside any of the given circles.
+
+    A centre at distance ``d`` from a circle's centre is removed when
+    ``d < r (1 - CIRCLE_TOLERANCE)``; centres on the circle (within the relative tolerance
+    ``CIRCLE_TOLERANCE`` = 1e-9) are kept, so a hole cut in a regular lattice is as symmetric as
+    the lattice allows.
 
     Parameters
     ----------
@@ -31,7 +41,8 @@ def remove_in_circles(packing: Packing, centres, radii) -> tuple[Packing, np.nda
         raise ValueError(f"circle radii must be > 0, got min {r.min():g}")
     inside = np.zeros(packing.n, dtype=bool)
     for ck, rk in zip(c, r, strict=True):
-        inside |= np.sum((packing.position - ck) ** 2, axis=1) < rk * rk
+        limit = rk * (1.0 - CIRCLE_TOLERANCE)
+        inside |= np.sum((packing.position - ck) ** 2, axis=1) < limit * limit
     kept = np.flatnonzero(~inside)
     return packing.subset(kept), kept
 
