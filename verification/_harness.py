@@ -118,7 +118,6 @@ def format_table(records: list[Record]) -> str:
     return "\n".join(lines)
 
 
-def write_json(records: list[Record], path: str) -> None:
-    """Write the records as a JSON list to ``path``."""
-    with open(path, "w", encoding="utf-8") as fh:
-        json.dump([r.as_dict() for r in records], fh, indent=1, default=float)
+def records_json(records: list[Record]) -> str:
+    """The records as a JSON list (text)."""
+    return json.dumps([r.as_dict() for r in records], indent=1, default=float)
