@@ -309,3 +309,32 @@ def test_large_mesh_eigenvalue_uses_lanczos_and_stays_an_upper_bound():
     g = ex.volume_gradient_matrix(mesh, T).toarray() / np.sqrt(np.repeat(mass, 2))
     exact = np.linalg.eigvalsh(g.T @ np.diag(2.2e9 / np.where(vp > 0, vp, 1)) @ g).max()
     assert exact <= lam <= exact * (1 + 1e-4)
+
+
+def _reference_pressure_forces(mesh, p, pb, t):
+    """Slow numpy reference: t sum_T pbar dA/dx - t sum_bf p L n."""
+    g = ex.area_gradients(mesh) * (t * p[mesh.triangles].mean(axis=1))[:, None, None]
+    f = np.zeros((mesh.n_nodes, 2))
+    np.add.at(f, mesh.triangles.ravel(), g.reshape(-1, 2))
+    ln = (t * pb * mesh.boundary_face_lengths)[:, None] * mesh.boundary_face_normals
+    np.add.at(f, mesh.boundary_face_nodes, -ln)
+    return f
+
+
+@pytest.mark.parametrize("parallel", [False, True])
+@settings(max_examples=10, deadline=None)
+@given(seed=st.integers(0, 10_000))
+def test_pressure_force_kernel_matches_the_numpy_reference(parallel, seed):
+    from particle_lattice.coupling import _kernels
+
+    rng, mesh = random_mesh(seed, n=60)
+    p = rng.normal(size=mesh.n_nodes) * 1e6
+    pb = rng.normal(size=mesh.boundary_face_nodes.size) * 1e6
+    out = np.empty((mesh.n_nodes, 2))
+    _kernels.pressure_forces(
+        mesh.points, mesh.triangles, mesh.node_triangle_indptr, mesh.node_triangle_indices,
+        mesh.node_triangle_slots, p, mesh.boundary_face_nodes, mesh.boundary_face_lengths,
+        mesh.boundary_face_normals, pb, T, out, parallel,
+    )  # fmt: skip
+    ref = _reference_pressure_forces(mesh, p, pb, T)
+    assert np.allclose(out, ref, rtol=0, atol=1e-12 * np.abs(ref).max())

@@ -40,6 +40,8 @@ import scipy.sparse.linalg as spla
 
 from particle_lattice.geometry import TriangleMesh
 
+from . import _kernels
+
 __all__ = [
     "PermeabilityLaw",
     "area_gradients",
@@ -265,26 +267,24 @@ def side_permeability(
         ps = 0.5 * (phi[mesh.sides[:, 0]] + phi[mesh.sides[:, 1]])
         phi0 = law.reference_porosity
         k *= (ps**3 / (1.0 - ps) ** 2) / (phi0**3 / (1.0 - phi0) ** 2)
-    mean_r = float(np.mean(r)) if r.size else 0.0
-    cap = law.cap(mean_r)
-    w = None
-    if open_sides is not None:
-        open_sides = np.asarray(open_sides, dtype=bool)
-        if open_sides.shape != (ns,):
-            raise ValueError(f"open_sides must have shape ({ns},), got {open_sides.shape}")
-        w = side_apertures(mesh, r)
-        crack = np.maximum(w, law.residual_aperture) ** 2 / 12.0
-        k = np.where(open_sides, np.maximum(k, crack), k)
-    if joint_aperture is not None:
+    cap = law.cap(float(np.mean(r)) if r.size else 0.0)
+    if open_sides is None:
+        open_sides = np.zeros(ns, dtype=bool)
+    open_sides = np.asarray(open_sides, dtype=bool)
+    if open_sides.shape != (ns,):
+        raise ValueError(f"open_sides must have shape ({ns},), got {open_sides.shape}")
+    if joint_aperture is None:
+        ja = np.zeros(ns)
+    else:
         ja = np.asarray(joint_aperture, dtype=np.float64)
         if ja.shape != (ns,):
             raise ValueError(f"joint_aperture must have shape ({ns},), got {ja.shape}")
-        joint = np.isfinite(ja) & (ja > 0)
-        if w is None:
-            w = side_apertures(mesh, r)
-        aperture = np.where(joint, ja + np.maximum(w, 0.0), 0.0)
-        k = np.where(joint, np.maximum(k, aperture**2 / 12.0), k)
-    return np.minimum(k, cap)
+        ja = np.where(np.isfinite(ja), ja, 0.0)
+    out = np.empty(ns)
+    _kernels.side_permeability(
+        mesh.points, mesh.sides, r, k, open_sides, ja, float(law.residual_aperture), cap, out
+    )
+    return out
 
 
 def boundary_face_pressure(
@@ -375,19 +375,13 @@ def pressure_forces(
         raise ValueError("boundary_pressure must be finite")
     if form not in ("full", "seed"):
         raise ValueError(f"form must be 'full' or 'seed', got {form!r}")
-    t = float(thickness)
-    n = mesh.n_nodes
-    tri = mesh.triangles
-    pbar = p[tri].mean(axis=1)
-    g = area_gradients(mesh) * (t * pbar)[:, None, None]
-    flat = tri.ravel()
-    fx = np.bincount(flat, weights=g[..., 0].ravel(), minlength=n)
-    fy = np.bincount(flat, weights=g[..., 1].ravel(), minlength=n)
-    bl = mesh.boundary_face_lengths * pb * t
-    bn = mesh.boundary_face_normals
-    fx -= np.bincount(mesh.boundary_face_nodes, weights=bl * bn[:, 0], minlength=n)
-    fy -= np.bincount(mesh.boundary_face_nodes, weights=bl * bn[:, 1], minlength=n)
-    force = np.column_stack([fx, fy])
+    force = np.empty((mesh.n_nodes, 2))
+    _kernels.pressure_forces(
+        mesh.points, mesh.triangles, mesh.node_triangle_indptr, mesh.node_triangle_indices,
+        mesh.node_triangle_slots, p, mesh.boundary_face_nodes, mesh.boundary_face_lengths,
+        mesh.boundary_face_normals, pb, float(thickness), force,
+        mesh.n_nodes >= _kernels.PARALLEL_MIN_NODES,
+    )  # fmt: skip
     if form == "seed":
         if porosity_nodes is None:
             raise ValueError("form='seed' needs porosity_nodes")
