@@ -1,0 +1,445 @@
+"""The coupled simulation: a lattice model, optionally a pore fluid, and what happens when.
+
+`Simulation` composes a `solid.LatticeModel` and, only when the scene has one, a pore fluid
+(`PoreFluid`, carried out by a `fluid.DarcyFlow` on the Delaunay mesh of the particle centres).
+One pass of the loop (`Simulation.run`), the staggered scheme of docs/coupling.md:
+
+1. the solid advances ``n`` steps, up to the next coupling step or trigger, with the pressure
+   forces held;
+2. solid to fluid: the mesh follows the particles (rebuilt when it must be), the pore volume
+   and the side permeability follow from the new positions and bond states, the fluid takes
+   the volume change at fixed mass (undrained) and advances over the same ``n dt``;
+3. fluid to solid: the pressure forces at the new pressures and positions are set on the
+   particles for the next pass;
+4. the actions whose trigger fires are called with a read-only view.
+
+Without a fluid, steps 2 and 3 do not exist and the solid advances from one trigger to the
+next in one call. The splitting is first order in the coupling interval (docs/coupling.md).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from particle_lattice import fluid as fl
+from particle_lattice import geometry, solid
+
+from . import exchange as ex
+from .triggers import NEVER, Every, Trigger
+
+__all__ = ["PoreFluid", "RemeshPolicy", "Simulation", "SimulationView"]
+
+
+@dataclass(frozen=True)
+class RemeshPolicy:
+    """When the fluid mesh is rebuilt from the current particle positions.
+
+    The mesh keeps its topology while the motion is small; it is rebuilt (with a
+    mass-conserving transfer of the fluid) when
+
+    - a triangle has inverted or collapsed (`geometry.TriangleMesh.moved` refuses it), or
+    - a triangle's smallest angle falls below ``min_angle`` [deg], or
+    - a particle has moved more than ``max_displacement`` times the smallest radius since the
+      last build (the triangulation is then no longer Delaunay, in general).
+
+    Parameters
+    ----------
+    min_angle : float
+        [deg] in [0, 30).
+    max_displacement : float
+        Fraction of the smallest radius [-], > 0.
+    """
+
+    min_angle: float = 5.0
+    max_displacement: float = 0.5
+
+    def __post_init__(self):
+        if not (np.isfinite(self.min_angle) and 0.0 <= self.min_angle < 30.0):
+            raise ValueError(
+                f"RemeshPolicy.min_angle must be in [0, 30) [deg], got {self.min_angle!r}"
+            )
+        if not (np.isfinite(self.max_displacement) and self.max_displacement > 0):
+            raise ValueError(
+                f"RemeshPolicy.max_displacement must be a finite number > 0, "
+                f"got {self.max_displacement!r}"
+            )
+
+
+@dataclass(frozen=True)
+class PoreFluid:
+    """The pore fluid of a coupled scene.
+
+    Node ``a`` of the fluid mesh is particle ``a`` of the model, so boundary conditions name
+    particle indices (in the model's current order).
+
+    Parameters
+    ----------
+    fluid : fluid.Liquid or fluid.IdealGas
+    permeability : coupling.exchange.PermeabilityLaw
+        Matrix permeability, crack law, cap.
+    pressure : float or array_like (n_particles,)
+        Initial pore pressure [Pa].
+    pressure_bcs, inflow_bcs : sequence of fluid.PressureBC / fluid.InflowBC
+        Drained boundaries, boreholes, injection. Everything else is no-flow.
+    scheme : fluid.Explicit, fluid.Diagonal or fluid.Theta
+        Time scheme of the fluid over each coupling interval (default explicit, sub-cycled).
+    ambient_pressure : float
+        Pressure on every boundary face without a prescribed pressure [Pa] (free surfaces and
+        the skin of undrained boundaries).
+    traction : {"full", "seed"}
+        Pressure force: the full, energy-consistent force (Biot alpha = 1), or the seed's
+        ``(1 - phi)`` form (buoyancy only; kept for comparison: docs/coupling.md).
+    max_side_factor : float or None
+        Triangle removal criterion of `geometry.delaunay_mesh` (holes, free surfaces).
+    remesh : RemeshPolicy
+    coupling_interval : int
+        Mechanical steps per coupling step (>= 1; 1 by default: the pressure force is then as
+        current as the contact forces, and the undrained stiffness is integrated stably).
+    joint_aperture : array_like (n_bonds,) or None
+        Initial hydraulic aperture [m] of the bonds that lie on joints (NaN elsewhere).
+    """
+
+    fluid: fl.Liquid | fl.IdealGas
+    permeability: ex.PermeabilityLaw
+    pressure: float | np.ndarray = 0.0
+    pressure_bcs: tuple = ()
+    inflow_bcs: tuple = ()
+    scheme: fl.Explicit | fl.Diagonal | fl.Theta = field(default_factory=fl.Explicit)
+    ambient_pressure: float = 0.0
+    traction: str = "full"
+    max_side_factor: float | None = geometry.mesh.DEFAULT_MAX_SIDE_FACTOR
+    remesh: RemeshPolicy = field(default_factory=RemeshPolicy)
+    coupling_interval: int = 1
+    joint_aperture: np.ndarray | None = None
+
+    def __post_init__(self):
+        if not isinstance(self.fluid, fl.Liquid | fl.IdealGas):
+            raise ValueError(
+                f"PoreFluid.fluid must be a fluid.Liquid or fluid.IdealGas, got {self.fluid!r}"
+            )
+        if not isinstance(self.permeability, ex.PermeabilityLaw):
+            raise ValueError("PoreFluid.permeability must be a coupling.exchange.PermeabilityLaw")
+        if self.traction not in ("full", "seed"):
+            raise ValueError(f"PoreFluid.traction must be 'full' or 'seed', got {self.traction!r}")
+        if not np.isfinite(self.ambient_pressure):
+            raise ValueError(
+                f"PoreFluid.ambient_pressure must be finite [Pa], got {self.ambient_pressure!r}"
+            )
+        n = self.coupling_interval
+        if int(n) != n or n < 1:
+            raise ValueError(f"PoreFluid.coupling_interval must be an integer >= 1, got {n!r}")
+        object.__setattr__(self, "pressure_bcs", tuple(self.pressure_bcs))
+        object.__setattr__(self, "inflow_bcs", tuple(self.inflow_bcs))
+
+
+@dataclass(frozen=True)
+class SimulationView:
+    """Read-only view of a simulation handed to actions (arrays are read-only views).
+
+    Attributes: ``step`` (steps done), ``time`` [s], ``time_step`` [s], ``position`` (n, 2)
+    [m], ``velocity`` (n, 2) [m/s], ``spin`` (n,) [rad/s], ``radius`` (n,) [m], ``bond_state``
+    (n_bonds,), ``pressure`` (n,) [Pa] or None, ``remeshes``, and ``model`` / ``flow`` for
+    queries (an action must not change them: use `Simulation` methods between runs).
+    """
+
+    step: int
+    time: float
+    time_step: float
+    position: np.ndarray
+    velocity: np.ndarray
+    spin: np.ndarray
+    radius: np.ndarray
+    bond_state: np.ndarray
+    pressure: np.ndarray | None
+    remeshes: int
+    model: solid.LatticeModel
+    flow: fl.DarcyFlow | None
+
+
+def _readonly(a):
+    v = a.view()
+    v.flags.writeable = False
+    return v
+
+
+class Simulation:
+    """A lattice model, optionally coupled with a pore fluid, and its actions.
+
+    Parameters
+    ----------
+    model : solid.LatticeModel
+        The solid (stepped as it is configured: its time step, damping, walls, contacts).
+    pore_fluid : PoreFluid or None
+        The pore fluid; ``None``: a dry simulation (no fluid in the step).
+    external_force : array_like (n, 2) or None
+        Loads on the particles besides the fluid [N], held constant (e.g. a platen load).
+
+    The solid's time step must respect the coupled stable limit (the undrained stiffness of
+    the fluid is added to the solid's bound, `coupling.exchange.undrained_eigenvalue`); a step
+    above it is refused with `solid.UnstableTimeStep` naming the limit. `auto_time_step` sets
+    the default fraction of the coupled limit instead.
+    """
+
+    def __init__(
+        self, model: solid.LatticeModel, pore_fluid: PoreFluid | None = None, external_force=None
+    ):
+        if not isinstance(model, solid.LatticeModel):
+            raise ValueError(f"model must be a solid.LatticeModel, got {type(model).__name__}")
+        self.model = model
+        self.pore_fluid = pore_fluid
+        self._actions: list[tuple[Trigger, Callable]] = []
+        n = model.particles.n
+        f = np.zeros((n, 2)) if external_force is None else np.array(external_force, dtype=float)
+        if f.shape != (n, 2) or not np.all(np.isfinite(f)):
+            raise ValueError(
+                f"external_force must be a finite (n, 2) array with n = {n}, got shape {f.shape}"
+            )
+        self.external_force = f
+        self.link: _FluidLink | None = None
+        if pore_fluid is not None:
+            self.link = _FluidLink(model, pore_fluid)
+            self.link.check_time_step(model)
+        self._apply_forces()
+
+    # --- configuration ----------------------------------------------------------------------
+    def add_action(self, trigger: Trigger, action: Callable[[SimulationView], None]) -> None:
+        """Call ``action(view)`` whenever ``trigger`` fires (after the step that made it fire)."""
+        if not isinstance(trigger, Trigger):
+            raise ValueError(f"trigger must be a coupling.triggers.Trigger, got {trigger!r}")
+        if not callable(action):
+            raise ValueError("action must be callable: action(view)")
+        self._actions.append((trigger, action))
+
+    def set_external_force(self, force) -> None:
+        """Replace the loads on the particles besides the fluid [N], shape (n, 2)."""
+        f = np.array(force, dtype=float)
+        if f.shape != self.external_force.shape or not np.all(np.isfinite(f)):
+            raise ValueError(f"force must be a finite array of shape {self.external_force.shape}")
+        self.external_force = f
+        self._apply_forces()
+
+    def auto_time_step(self, safety: float = solid.DEFAULT_SAFETY) -> float:
+        """Set the solid's step to ``safety`` times the coupled stable limit; return it [s]."""
+        if not (0 < safety <= 1):
+            raise ValueError(f"safety must be in (0, 1], got {safety!r}")
+        if self.link is not None:
+            self.link.update_stiffness(self.model, lower_step=True)
+        dt = safety * self.model.stable_time_step()
+        self.model.set_time_step(dt)
+        return dt
+
+    # --- running ------------------------------------------------------------------------------
+    @property
+    def step(self) -> int:
+        """Steps done by the solid."""
+        return self.model.step_count
+
+    @property
+    def time(self) -> float:
+        """Simulated time [s]."""
+        return self.model.time
+
+    def run(self, steps: int | None = None, until: float | None = None) -> None:
+        """Advance ``steps`` steps, or until the time ``until`` [s] is reached."""
+        end = self._end_step(steps, until)
+        while self.step < end:
+            n = min(end, self._next_stop()) - self.step
+            self.model.step(n)
+            if self.link is not None:
+                self.link.exchange(self.model, n)
+                self._apply_forces()
+            self._fire_actions()
+
+    def view(self) -> SimulationView:
+        """Read-only view of the current state."""
+        p, m = self.model.particles, self.model
+        return SimulationView(
+            step=m.step_count,
+            time=m.time,
+            time_step=m.time_step,
+            position=_readonly(p.position),
+            velocity=_readonly(p.velocity),
+            spin=_readonly(p.spin),
+            radius=_readonly(p.radius),
+            bond_state=_readonly(m.bonds.state),
+            pressure=None if self.link is None else self.link.flow.pressure,
+            remeshes=0 if self.link is None else self.link.remeshes,
+            model=m,
+            flow=None if self.link is None else self.link.flow,
+        )
+
+    # --- internals ----------------------------------------------------------------------------
+    def _end_step(self, steps, until) -> int:
+        if (steps is None) == (until is None):
+            raise ValueError("give exactly one of steps and until")
+        if steps is not None:
+            if int(steps) != steps or steps < 0:
+                raise ValueError(f"steps must be an integer >= 0, got {steps!r}")
+            return self.step + int(steps)
+        if not np.isfinite(until):
+            raise ValueError(f"until must be a finite time [s], got {until!r}")
+        remaining = (until - self.time) / self.model.time_step
+        return self.step + max(0, int(np.ceil(remaining - 1e-9)))
+
+    def _next_stop(self) -> int:
+        dt = self.model.time_step
+        nxt = min((t.next_step(self.step, self.time, dt) for t, _ in self._actions), default=NEVER)
+        if self.link is not None:
+            nxt = min(nxt, Every(self.link.interval).next_step(self.step, self.time, dt))
+        return nxt
+
+    def _fire_actions(self) -> None:
+        if not self._actions:
+            return
+        view = None
+        dt = self.model.time_step
+        for trigger, action in self._actions:
+            if view is None:
+                view = self.view()
+            if trigger.fires(self.step, self.time, dt, view):
+                action(view)
+
+    def _apply_forces(self) -> None:
+        total = self.external_force if self.link is None else self.external_force + self.link.force
+        self.model.set_external_force(total)
+
+
+class _FluidLink:
+    """State of the exchange between the model and its pore fluid (docs/coupling.md)."""
+
+    def __init__(self, model: solid.LatticeModel, spec: PoreFluid):
+        self.spec = spec
+        self.interval = int(spec.coupling_interval)
+        p = model.particles
+        self.thickness = float(model.thickness)
+        self.remeshes = 0
+        self.r_min = float(p.radius.min())
+        self.mesh = self._build_mesh(p.position, p.radius)
+        self.solid_volume = ex.solid_volume(self.mesh, p.radius, self.thickness)
+        vp = ex.pore_volume(self.mesh, self.solid_volume, self.thickness)
+        self.bond_side = ex.bond_sides(self.mesh, model.bonds.i, model.bonds.j)
+        self.flow = fl.DarcyFlow(
+            self.mesh,
+            spec.fluid,
+            permeability=self._permeability(model),
+            pore_volume=vp,
+            thickness=self.thickness,
+            pressure=spec.pressure,
+            pressure_bcs=spec.pressure_bcs,
+            inflow_bcs=spec.inflow_bcs,
+            scheme=spec.scheme,
+            time=model.time,
+        )
+        self.prescribed = self.flow.node_roles == 2
+        self.reference = p.position.copy()
+        self.force = np.zeros((p.n, 2))
+        self.work_on_solid = 0.0  # sum F . dx over the coupling intervals [J]
+        self.work_pdv = 0.0  # sum p dV_p of the undrained volume changes [J]
+        self._x_prev = p.position.copy()
+        self._vp_prev = vp
+        self.update_forces()
+        self.update_stiffness(model)
+
+    # the pieces of one exchange -----------------------------------------------------------
+    def exchange(self, model: solid.LatticeModel, n_steps: int) -> None:
+        """Solid to fluid, fluid over ``n_steps`` steps, fluid to solid."""
+        x = model.particles.position
+        self.work_on_solid += float(np.sum(self.force * (x - self._x_prev)))
+        self._x_prev = x.copy()
+        if self._must_remesh(x):
+            self._remesh(model)
+        vp = ex.pore_volume(self.mesh, self.solid_volume, self.thickness)
+        p_before = self.flow.pressure.copy()
+        self.flow.move(self.mesh, pore_volume=vp, permeability=self._permeability(model))
+        p_after = self.flow.pressure
+        self.work_pdv += float(np.sum(0.5 * (p_before + p_after) * (vp - self._vp_prev)))
+        self._vp_prev = vp
+        self.flow.advance(n_steps * model.time_step)
+        self.update_forces()
+
+    def update_forces(self) -> None:
+        """Pressure forces at the current pressures on the current mesh."""
+        p = self.flow.pressure
+        pb = ex.boundary_face_pressure(self.mesh, p, self.prescribed, self.spec.ambient_pressure)
+        phi = None
+        if self.spec.traction == "seed":
+            phi = ex.porosity(self.mesh, self.solid_volume, self.thickness)
+        self.force = ex.pressure_forces(
+            self.mesh, p, pb, self.thickness, form=self.spec.traction, porosity_nodes=phi
+        )
+
+    def update_stiffness(self, model: solid.LatticeModel, lower_step: bool = False) -> None:
+        """Give the model the fluid's undrained stiffness for its stable step."""
+        p = self.flow.pressure
+        bulk = self.spec.fluid.bulk_modulus_at(p)
+        vp = self.flow.pore_volume
+        lam = ex.undrained_eigenvalue(self.mesh, vp, bulk, model.particles.mass, self.thickness)
+        model.set_extra_stiffness(np.full(model.particles.n, lam), lower_step=lower_step)
+
+    def check_time_step(self, model: solid.LatticeModel) -> None:
+        """Refuse a solid step above the coupled limit (done by the model's own check)."""
+        limit = model.stable_time_step()
+        if model.time_step > limit:
+            raise solid.UnstableTimeStep(
+                f"time_step {model.time_step:.6g} s exceeds the coupled stable limit {limit:.6g} s "
+                "(solid plus the undrained stiffness of the pore fluid); use "
+                "Simulation.auto_time_step() or a smaller step"
+            )
+
+    # helpers --------------------------------------------------------------------------------
+    def _build_mesh(self, position, radius) -> geometry.TriangleMesh:
+        return geometry.delaunay_mesh(
+            geometry.Packing(position, radius), max_side_factor=self.spec.max_side_factor
+        )
+
+    def _permeability(self, model: solid.LatticeModel) -> np.ndarray:
+        b = model.bonds
+        open_sides = np.zeros(self.mesh.n_sides, dtype=bool)
+        sep = (b.state == solid.SEPARATED) & (self.bond_side >= 0)
+        open_sides[self.bond_side[sep]] = True
+        joint = None
+        if self.spec.joint_aperture is not None:
+            joint = np.full(self.mesh.n_sides, np.nan)
+            ja = np.asarray(self.spec.joint_aperture, dtype=float)
+            on = np.isfinite(ja) & (self.bond_side >= 0)
+            joint[self.bond_side[on]] = ja[on]
+        phi = None
+        if self.spec.permeability.kozeny_carman:
+            phi = ex.porosity(self.mesh, self.solid_volume, self.thickness)
+        return ex.side_permeability(
+            self.spec.permeability,
+            self.mesh,
+            model.particles.radius,
+            open_sides=open_sides,
+            porosity_nodes=phi,
+            joint_aperture=joint,
+        )
+
+    def _must_remesh(self, x) -> bool:
+        try:
+            moved = self.mesh.moved(x)
+        except ValueError:
+            return True
+        self.mesh = moved
+        pol = self.spec.remesh
+        if pol.min_angle > 0 and np.degrees(ex.triangle_angles(moved).min()) < pol.min_angle:
+            return True
+        disp2 = np.max(np.sum((x - self.reference) ** 2, axis=1)) if x.size else 0.0
+        return bool(disp2 > (pol.max_displacement * self.r_min) ** 2)
+
+    def _remesh(self, model: solid.LatticeModel) -> None:
+        p = model.particles
+        new = self._build_mesh(p.position, p.radius)
+        self.mesh = new
+        self.solid_volume = ex.solid_volume(new, p.radius, self.thickness)
+        self.bond_side = ex.bond_sides(new, model.bonds.i, model.bonds.j)
+        vp = ex.pore_volume(new, self.solid_volume, self.thickness)
+        self.flow.remesh(new, pore_volume=vp, permeability=self._permeability(model))
+        self._vp_prev = vp
+        self.prescribed = self.flow.node_roles == 2
+        self.reference = p.position.copy()
+        self.remeshes += 1
+        self.update_stiffness(model)
