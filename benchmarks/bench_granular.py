@@ -34,8 +34,7 @@ case : str
     ``settled_pile``, ``trapdoor_flow`` or ``fracturing``.
 contact_share : float
     Share of the timed wall time spent in contact detection: the Verlet-list rebuilds
-    (``LatticeModel._rebuild_contacts``, timed by wrapping it on the instance), over all
-    timed repeats.
+    (``LatticeModel.counters.verlet_rebuild_seconds``), over all timed repeats.
 n_contacts : int
     Touching non-bonded contacts at the end of the timing (``ContactState.touching``).
 n_listed : int
@@ -192,21 +191,6 @@ def build_fracture(n_particles: int) -> solid.LatticeModel:
     return model
 
 
-def _instrument(model: solid.LatticeModel) -> list:
-    """Wrap ``model._rebuild_contacts`` with a timer; returns the [seconds, calls] cell."""
-    cell = [0.0, 0]
-    inner = model._rebuild_contacts
-
-    def timed():
-        t0 = time.perf_counter()
-        inner()
-        cell[0] += time.perf_counter() - t0
-        cell[1] += 1
-
-    model._rebuild_contacts = timed
-    return cell
-
-
 def measure(
     model: solid.LatticeModel,
     kernel: str,
@@ -228,7 +212,7 @@ def measure(
         if t >= min_wall_s or steps >= 1 << 22:
             break
         steps = max(steps + 1, math.ceil(steps * min(8.0, 1.2 * min_wall_s / t)))
-    cell = _instrument(model)
+    before = model.counters
     load = _load_1min()
     busy0, mine0 = _busy_seconds()
     t_start = time.perf_counter()
@@ -241,7 +225,9 @@ def measure(
     busy1, mine1 = _busy_seconds()
     other = ((busy1 - busy0) - (mine1 - mine0)) / (time.perf_counter() - t_start)
     other = max(0.0, other) if math.isfinite(other) else float("nan")
-    del model._rebuild_contacts  # back to the class method
+    after = model.counters
+    rebuild_s = after.verlet_rebuild_seconds - before.verlet_rebuild_seconds
+    rebuilds = after.verlet_rebuilds - before.verlet_rebuilds
     p = model.particles
     touching = _touching(model)
     n, nb = p.n, model.bonds.n
@@ -257,10 +243,10 @@ def measure(
         "bond_updates_per_s": nb * steps / best,
         "particle_steps_per_s": n * steps / best,
         "bytes_per_particle": model_nbytes(model) / n,
-        "contact_share": cell[0] / total,
+        "contact_share": rebuild_s / total,
         "n_contacts": touching,
         "n_listed": int(model.contacts.n),
-        "rebuilds_per_1000_steps": 1000.0 * cell[1] / (repeats * steps),
+        "rebuilds_per_1000_steps": 1000.0 * rebuilds / (repeats * steps),
         "coordination": 2.0 * touching / n,
         "broken_fraction": float(np.mean(model.bonds.state == solid.SEPARATED)) if nb else 0.0,
         "load_1min": load,

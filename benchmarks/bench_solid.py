@@ -27,9 +27,10 @@ bond_updates_per_s : float
 particle_steps_per_s : float
     ``n_particles * steps / wall_s`` [1/s].
 bytes_per_particle : float
-    Sum of ``nbytes`` of every distinct array the model holds while stepping (particles, bonds,
-    class table, CSR adjacency, the per-bond scratch ``_out``, energy blocks, ``order``),
-    measured by walking the model's attributes, divided by ``n_particles`` [B].
+    Sum of ``nbytes`` of every distinct array the model holds while stepping (particles with
+    their ``id``, bonds with their ``id``, class table, CSR adjacency, the per-bond scratch,
+    energy blocks and ledger), measured by walking the model's declared attributes, divided by
+    ``n_particles`` [B].
 load_1min : float
     1-minute load average of the machine just before the measurement.
 other_cpu : float
@@ -153,12 +154,16 @@ def _collect_arrays(obj, seen: dict, depth: int = 0) -> None:
         for item in obj.values():
             _collect_arrays(item, seen, depth + 1)
         return
+    if not type(obj).__module__.startswith(("particle_lattice.solid", "particle_lattice.geometry")):
+        return
     attrs = getattr(obj, "__dict__", None)
-    if attrs is not None and type(obj).__module__.startswith(
-        ("particle_lattice.solid", "particle_lattice.geometry")
-    ):
+    if attrs is not None:
         for item in attrs.values():
             _collect_arrays(item, seen, depth + 1)
+    for cls in type(obj).__mro__:  # declared state (``__slots__``) of the model
+        for name in getattr(cls, "__slots__", ()):
+            if hasattr(obj, name):
+                _collect_arrays(getattr(obj, name), seen, depth + 1)
 
 
 def model_nbytes(model: solid.LatticeModel) -> int:

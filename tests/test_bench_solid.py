@@ -34,12 +34,8 @@ def _explicit_nbytes(model):
         for f in dataclasses.fields(model.bonds)
         if isinstance(getattr(model.bonds, f.name), np.ndarray)
     ]
-    arrays += [
-        getattr(model.classes, f.name)
-        for f in dataclasses.fields(model.classes)
-        if isinstance(getattr(model.classes, f.name), np.ndarray)
-    ]
-    arrays += [*model._csr, model._out, model._bond_blocks, model._particle_blocks, model.order]
+    arrays += list(model.classes)
+    arrays += [*model._csr, *model._scratch]
     return sum(a.nbytes for a in arrays)
 
 

@@ -1,6 +1,7 @@
 """Contacts and walls: detection against brute force, Newton 3, Coulomb cap, bond hand-off."""
 
 import numpy as np
+import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
@@ -20,6 +21,52 @@ def _loose(positions, radii, law, **kw):
         contact_law=law,
         **kw,
     )
+
+
+def _assert_gathered_pairwise(model, pi, pj, out):
+    """One particle pass from rest: each particle's momentum change is its pairs' sum.
+
+    With all bond, wall and external forces off, ``m dv / dt`` of particle p must equal
+    ``sum_{pairs with i = p} F - sum_{pairs with j = p} F`` and ``I dw / dt`` the torques
+    ``torque_i`` / ``torque_j`` of those pairs: i receives +F, j receives -F.
+    """
+    from particle_lattice.solid import _kernels, _kernels_setup
+
+    p = model.particles
+    n = p.n
+    zeros = np.zeros((n, 2)), np.zeros(n)
+    kin = _kernels.Kinematics(
+        zeros[0].copy(),
+        zeros[0].copy(),
+        zeros[1].copy(),
+        zeros[1].copy(),
+        p.radius,
+        p.mass,
+        p.inertia,
+        zeros[0].copy(),
+        zeros[1].copy(),
+        np.zeros(n, np.uint8),
+    )
+    offsets, entries = _kernels_setup.build_csr(n, pi, pj)
+    contacts = model.contacts._replace(out=out, offsets=offsets, entries=entries)
+    no_bonds = np.zeros(n + 1, np.int64), np.zeros(0, np.int32)
+    bonds = model._bond_arrays()._replace(csr_offsets=no_bonds[0], csr_entries=no_bonds[1])
+    dt = 1e-3
+    opts = model._options(dt, False)._replace(
+        gravity_x=0.0, gravity_y=0.0, damping=0.0, has_walls=False, has_contacts=False
+    )
+    _kernels.particle_pass(opts, kin, bonds, contacts, model._walls, model._scratch)
+    f = np.zeros((n, 2))
+    t = np.zeros(n)
+    np.add.at(f, pi, out[:, :2])
+    np.add.at(f, pj, -out[:, :2])
+    np.add.at(t, pi, out[:, 2])
+    np.add.at(t, pj, out[:, 3])
+    scale = np.abs(out).max() + 1e-300
+    got_f = kin.velocity * (p.mass / dt)[:, None]
+    np.testing.assert_allclose(got_f, f, rtol=1e-12, atol=1e-12 * scale)
+    if model.rotation:
+        np.testing.assert_allclose(kin.spin * p.inertia / dt, t, rtol=1e-12, atol=1e-12 * scale)
 
 
 def _random_cloud(seed, n):
@@ -63,17 +110,15 @@ def test_contact_forces_equal_opposite_capped_and_only_on_overlap(seed, phi, zet
     model.step(5)
     c = model.contacts
     out = c.out
-    f = np.zeros((p.n, 2))
-    t = np.zeros(p.n)
-    np.add.at(f, c.i, out[:, :2])
-    np.add.at(f, c.j, -out[:, :2])
-    np.add.at(t, c.i, out[:, 2])
-    np.add.at(t, c.j, out[:, 3])
-    scale = np.abs(out).max() + 1e-300
-    assert np.abs(f.sum(axis=0)).max() <= 1e-12 * scale * max(c.n, 1)
     x = p.position
-    torque = np.sum(x[:, 0] * f[:, 1] - x[:, 1] * f[:, 0]) + t.sum()
-    assert abs(torque) <= 1e-12 * scale * max(c.n, 1)
+    scale = np.abs(out).max() + 1e-300
+    # per pair: angular momentum balance, torque_i + torque_j = (x_j - x_i) x F (j gets -F)
+    arm = x[c.j] - x[c.i]
+    cross = arm[:, 0] * out[:, 1] - arm[:, 1] * out[:, 0]
+    atol = 1e-12 * scale * np.abs(arm).max()
+    np.testing.assert_allclose(out[:, 2] + out[:, 3], cross, rtol=0, atol=atol)
+    # and the particle pass applies +F to i and -F to j (per pair, not only in the sum)
+    _assert_gathered_pairwise(model, c.i, c.j, out)
     # forces only where disks overlap; shear within the Coulomb cap of the spring force
     d = np.linalg.norm(x[c.j] - x[c.i], axis=1)
     delta = rad[c.i] + rad[c.j] - d
@@ -153,7 +198,7 @@ def test_trapdoor_wall_vanishes_at_its_time():
     # resting on the floor until t = 0.01, then free fall for 0.01 s
     fall = y0 - model.particles.position[0, 1]
     assert abs(fall - 0.5 * 9.81 * 0.01**2) < 0.02 * 0.5 * 9.81 * 0.01**2
-    assert not model._wall_active[0]
+    assert np.all(model.wall_forces() == 0.0)  # the vanished wall carries nothing
 
 
 def test_moving_wall_work_enters_the_energy_balance():
@@ -177,6 +222,8 @@ def test_moving_wall_work_enters_the_energy_balance():
 def test_granular_run_is_identical_on_one_and_two_threads():
     import numba
 
+    if numba.config.NUMBA_NUM_THREADS < 2:
+        pytest.skip("one numba thread on this machine: 1 and 2 threads cannot be compared")
     results = []
     for threads in (1, 2):
         numba.set_num_threads(min(threads, numba.config.NUMBA_NUM_THREADS))
@@ -215,7 +262,7 @@ def test_reorder_mid_run_changes_nothing_but_round_off():
             model.reorder()
         model.step(100)
         out = np.empty_like(model.particles.position)
-        out[model.order] = model.particles.position
+        out[model.particles.id] = model.particles.position
         return out
 
     a, b = run(False), run(True)
@@ -255,7 +302,7 @@ def test_remove_particles_keeps_the_rest_and_books_the_energy():
     assert np.all(k.out[held] == 0.0)
 
 
-def test_near_wall_flags_change_nothing():
+def test_near_wall_flags_change_nothing(monkeypatch):
     """Skipping disks far from every wall gives bitwise the same run as checking all."""
     pk = geometry.triangular_lattice(12, 6, 0.01, origin=(0.02, 0.05))
     law = solid.ContactLaw(1e5, 5e4, 30.0, 0.05, 0.05)
@@ -272,15 +319,202 @@ def test_near_wall_flags_change_nothing():
                 solid.Wall((0.3, 0.0), (0.3, 0.3)),
             ],
         )
-        if check_all:
-            m._update_wall_near = lambda: m._wall_near.fill(1)
-            m._wall_near.fill(1)
         m.step(3000)
         return m
 
-    a, b = run(False), run(True)
-    assert a.contact_rebuilds > 3  # the disks fell onto the floor: lists and flags renewed
-    assert np.count_nonzero(a._wall_near) < a.particles.n  # some disks were skipped
+    a = run(False)
+    with monkeypatch.context() as patch:
+        patch.setattr(solid.LatticeModel, "_update_wall_near", lambda m: m._walls.near.fill(1))
+        b = run(True)
+    assert a.counters.verlet_rebuilds > 3  # the disks fell onto the floor: flags renewed
+    assert np.count_nonzero(a._walls.near) < a.particles.n  # some disks were skipped
+    assert np.all(b._walls.near == 1)
     assert a.particles.position[:, 1].min() < 0.0101  # they reached the floor
     np.testing.assert_array_equal(a.particles.position, b.particles.position)
-    np.testing.assert_array_equal(a._wall_fs, b._wall_fs)
+    np.testing.assert_array_equal(a._walls.shear_force, b._walls.shear_force)
+    np.testing.assert_array_equal(a.wall_forces(), b.wall_forces())
+
+
+def _broken_slab(reorder):
+    """A bonded slab dropped on a floor: some bonds separate, separated pairs touch."""
+    r = 0.005
+    pk = geometry.triangular_lattice(16, 6, r, origin=(0.01, 0.006))
+    bond = solid.BondClass(2e5, 1e5, 5e4, tensile_force=3.0, cohesion_force=4.0)
+    law = solid.ContactLaw(2e5, 1e5, 30.0, rolling_stiffness=0.01, rolling_friction=0.05)
+    model = solid.LatticeModel.from_packing(
+        pk,
+        bond,
+        RHO,
+        T,
+        gravity=(0.0, -9.81),
+        contact_law=law,
+        reorder=reorder,
+        walls=[solid.Wall((-1.0, 0.0), (2.0, 0.0))],
+        track_energy=True,
+    )
+    model.particles.velocity[:, 1] = -1.0
+    model.particles.velocity[:, 0] = np.linspace(-0.5, 0.5, model.particles.n)
+    model.step(300)
+    return model
+
+
+def _touching_ids(model):
+    p, k = model.particles, model.contacts
+    t = k.touching(p.position, p.radius, model.bonds.state)
+    return {tuple(sorted((p.id[a], p.id[b]))) for a, b in zip(k.i[t], k.j[t], strict=True)}
+
+
+def test_reorder_keeps_contacts_pointing_at_their_bonds():
+    """After reorder() the contacts name the renumbered bonds (no stale bond indices)."""
+    model = _broken_slab(reorder=False)
+    sep = model.bonds.state == solid.SEPARATED
+    assert 0 < sep.sum() < model.bonds.n  # separated and intact bonds side by side
+    touching = _touching_ids(model)
+    assert touching  # separated pairs in contact
+    energy = model.contact_stored_energy()
+    bond_of_pair = {
+        (
+            model.particles.id[model.bonds.i[b]],
+            model.particles.id[model.bonds.j[b]],
+        ): model.bonds.id[b]
+        for b in range(model.bonds.n)
+    }
+    model.reorder()
+    assert not np.all(model.particles.id == np.arange(model.particles.n))  # really renumbered
+    assert _touching_ids(model) == touching
+    assert np.isclose(model.contact_stored_energy(), energy, rtol=1e-12, atol=0.0)
+    k, b, ids = model.contacts, model.bonds, model.particles.id
+    listed = k.bond >= 0
+    np.testing.assert_array_equal(b.i[k.bond[listed]], k.i[listed])
+    np.testing.assert_array_equal(b.j[k.bond[listed]], k.j[listed])
+    for c in np.flatnonzero(listed):
+        key = tuple(sorted((ids[k.i[c]], ids[k.j[c]])))
+        assert bond_of_pair[key] == b.id[k.bond[c]]
+    # and the run goes on as without the reorder, energy books included
+    twin = _broken_slab(reorder=False)
+    model.step(50)
+    twin.step(50)
+    e, f = model.energy(), twin.energy()
+    scale = e.initial + abs(e.external_work)
+    for name in ("kinetic", "stored", "external_work", "contact", "slip", "broken"):
+        assert abs(getattr(e, name) - getattr(f, name)) < 1e-9 * scale, name
+
+
+def test_particle_and_bond_ids_survive_reorder_and_removal():
+    model = _broken_slab(reorder=True)
+    p = model.particles
+    by_id = dict(zip(p.id, map(tuple, p.position), strict=True))
+    pairs = {
+        model.bonds.id[b]: (p.id[model.bonds.i[b]], p.id[model.bonds.j[b]])
+        for b in range(model.bonds.n)
+    }
+    model.reorder()
+    gone = np.flatnonzero(model.particles.position[:, 0] < 0.05)
+    ids_gone = set(model.particles.id[gone])
+    model.remove_particles(gone)
+    p = model.particles
+    assert set(p.id).isdisjoint(ids_gone)
+    assert len(set(p.id)) == p.n
+    for pid, x in zip(p.id, p.position, strict=True):
+        assert by_id[pid] == tuple(x)
+    for b in range(model.bonds.n):
+        assert set(pairs[model.bonds.id[b]]) == {p.id[model.bonds.i[b]], p.id[model.bonds.j[b]]}
+
+
+def test_wall_forces_carry_the_weight():
+    """A column of disks at rest on a floor: the floor carries m g, the side walls nothing."""
+    r = 0.01
+    n = 4
+    pos = np.column_stack([np.zeros(n), r + 2 * r * np.arange(n)])
+    law = solid.ContactLaw(1e5, 5e4, 30.0, 0.5, 0.5)
+    model = _loose(
+        pos,
+        np.full(n, r),
+        law,
+        gravity=(0.0, -9.81),
+        local_damping=0.3,
+        walls=[solid.Wall((-1.0, 0.0), (1.0, 0.0)), solid.Wall((0.5, 0.0), (0.5, 1.0))],
+    )
+    model.step(20_000)
+    weight = float(model.particles.mass.sum()) * 9.81
+    f = model.wall_forces()
+    assert f.shape == (2, 2)
+    np.testing.assert_allclose(f[0], [0.0, -weight], rtol=0, atol=1e-9 * weight)
+    np.testing.assert_array_equal(f[1], [0.0, 0.0])
+    # the same force the floor's contact law puts on the bottom disk, with the opposite sign
+    assert np.isclose(model._walls.out[0, 1], weight, rtol=1e-9)
+
+
+def test_wall_applies_rolling_resistance_of_its_law():
+    """Walls use the contact law, rolling resistance included.
+
+    A spinning disk held on a frictionless floor is braked by the rolling moment, capped at
+    ``mu_r R* kn delta`` with ``R* = r`` (the wall is flat).
+    """
+    r, delta = 0.01, 1e-4
+    kn, mu_r = 1e5, 0.2
+    law = solid.ContactLaw(kn, 5e4, 0.0, rolling_stiffness=50.0, rolling_friction=mu_r)
+    model = _loose(
+        np.array([[0.0, r - delta]]),
+        np.full(1, r),
+        law,
+        walls=[solid.Wall((-1.0, 0.0), (1.0, 0.0))],
+    )
+    model.hold([0], "xy")
+    w0 = 1000.0
+    model.particles.spin[0] = w0
+    model.step(10)  # the rolling spring reaches its cap within a few steps
+    cap = mu_r * r * kn * delta
+    assert np.isclose(model._walls.rolling_moment[0, 0], -cap, rtol=1e-12)
+    w1 = model.particles.spin[0]
+    model.step(100)
+    inertia = model.particles.inertia[0]
+    expect = w1 - 100 * model.time_step * cap / inertia  # constant braking moment
+    assert 0.0 < expect < w1
+    assert np.isclose(model.particles.spin[0], expect, rtol=1e-9)
+    # the same moment as a disk-disk contact would give, sign included: it opposes the spin
+    assert model._walls.out[0, 2] < 0.0
+
+
+def test_wall_and_disk_contacts_share_the_law_and_its_signs():
+    """A wall is a partner of infinite mass and radius in the same law.
+
+    A disk sliding and spinning on a wall, and the same disk on a held disk of radius
+    R >> r (R* -> r), slow down alike: the lever arms differ by ``delta / r`` (the wall's
+    contact point is on the wall, the disks' at ``d r_i / (r_i + r_j)``), ``R*`` by ``r / R``.
+    """
+    r, big, delta = 0.01, 1e3, 1e-5
+    law = solid.ContactLaw(1e5, 5e4, 20.0, 0.3, 0.2, rolling_stiffness=0.5, rolling_friction=0.1)
+
+    def run(with_wall):
+        if with_wall:
+            pos, rad, walls = (
+                np.array([[0.0, r - delta]]),
+                np.full(1, r),
+                [solid.Wall((-1.0, 0.0), (1.0, 0.0))],
+            )
+        else:
+            pos = np.array([[0.0, r - delta], [0.0, -big]])
+            rad, walls = np.array([r, big]), []
+        pk = geometry.Packing(pos, rad)
+        m = solid.LatticeModel(
+            solid.Particles.from_packing(pk, RHO, T),
+            solid.Bonds.from_pairs(np.zeros((0, 2))),
+            solid.BondClassTable.from_classes([solid.BondClass(1.0, 0.0)]),
+            contact_law=law,
+            walls=walls,
+            time_step=2e-6,
+            skin=1e-3,
+        )
+        if not with_wall:
+            m.hold([1], "all")
+        m.hold([0], "y")
+        m.particles.velocity[0, 0] = 0.05
+        m.particles.spin[0] = 3.0
+        m.step(100)
+        return m.particles.velocity[0, 0] - 0.05, m.particles.spin[0] - 3.0
+
+    wall, disk = run(True), run(False)
+    assert wall[0] < -5e-3  # friction acted
+    assert wall[1] < -1.0  # and rolling resistance
+    np.testing.assert_allclose(wall, disk, rtol=2e-3)  # O(delta / r) = 1e-3

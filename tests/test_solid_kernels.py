@@ -58,7 +58,7 @@ def _random_model(seed, nx=6, ny=5, rotation=True):
 def _bond_pass(model, dt):
     model.time = 0.5
     out = model._bond_pass(dt, parallel=True)
-    return out, model._bond_blocks
+    return out, model._scratch.bond_blocks
 
 
 @pytest.mark.parametrize("rotation", [True, False])
@@ -128,8 +128,7 @@ def test_two_disks_spring_period():
     dt = 0.01 / omega
     model.set_time_step(dt)
     amp = 1e-6
-    model.particles.velocity[:, 0] = [-amp * omega / 2, amp * omega / 2]
-    model._initial_energy = model._mechanical_energy_now()
+    model.particles.velocity[:, 0] = [-amp * omega / 2, amp * omega / 2]  # counted at prime
     n_period = int(round(2 * np.pi / omega / dt))
     xs = []
     for _ in range(n_period):
@@ -147,6 +146,8 @@ def test_two_disks_spring_period():
 
 
 def test_thread_count_gives_bitwise_identical_results():
+    if numba.config.NUMBA_NUM_THREADS < 2:
+        pytest.skip("one numba thread on this machine: 1 and 2 threads cannot be compared")
     results = []
     for threads in (1, 2):
         numba.set_num_threads(min(threads, numba.config.NUMBA_NUM_THREADS))
@@ -174,7 +175,9 @@ def test_energy_balance_is_exact_for_a_linear_damped_loaded_system(fraction):
     model.hold([0], "all")
     model.set_time_step(fraction * model.stable_time_step())
     model.particles.velocity[:] = np.random.default_rng(0).normal(scale=1e-6, size=(pk.n, 2))
-    model.particles.applied_force[5] = [1e-3, -2e-3]  # small: linear regime
+    force = np.zeros((pk.n, 2))
+    force[5] = [1e-3, -2e-3]  # small: linear regime
+    model.set_external_force(force)
     model.step(400)
     e = model.energy()
     assert e.viscous > 0

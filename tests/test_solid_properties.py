@@ -41,42 +41,14 @@ def _gather(model, out):
 
 
 @njit  # not cached: it inlines solid kernels, whose changes a cache would not see
-def _drive_rigid(
-    x0,
-    centre0,
-    radius,
-    bi,
-    bj,
-    bclass,
-    force,
-    moment,
-    state,
-    mode,
-    ty,
-    tsep,
-    kn,
-    ks,
-    kr,
-    en,
-    es,
-    er,
-    ft,
-    coh,
-    tphi,
-    alpha,
-    out,
-    blocks,
-    spin,
-    trans_v,
-    dt,
-    n_steps,
-    fmag_dev,
-):
+def _drive_rigid(x0, centre0, kin, bonds, table, scratch, opts, spin, trans_v, n_steps, fmag_dev):
     """Move the assembly rigidly (exact positions and velocities) and update its bonds."""
     n = x0.shape[0]
-    pos = np.empty_like(x0)
-    vel = np.empty_like(x0)
-    w = np.full(n, spin)
+    pos = kin.position
+    vel = kin.velocity
+    kin.spin[:] = spin
+    dt = opts.dt
+    force = bonds.force
     fmag0 = np.sqrt(force[:, 0] ** 2 + force[:, 1] ** 2)
     for k in range(1, n_steps + 1):
         th = spin * k * dt
@@ -92,46 +64,25 @@ def _drive_rigid(
             pos[p, 1] = cy + qy
             vel[p, 0] = trans_v[0] - spin * qy
             vel[p, 1] = trans_v[1] + spin * qx
-        _kernels.bond_pass(
-            k * dt,
-            dt,
-            pos,
-            vel,
-            w,
-            radius,
-            bi,
-            bj,
-            bclass,
-            force,
-            moment,
-            state,
-            mode,
-            ty,
-            tsep,
-            kn,
-            ks,
-            kr,
-            en,
-            es,
-            er,
-            ft,
-            coh,
-            tphi,
-            alpha,
-            True,
-            True,
-            out,
-            blocks,
-            np.zeros((0, 3)),
-            False,
-            False,
-        )
-        for b in range(bi.shape[0]):
+        _kernels.bond_pass(k * dt, opts, kin, bonds, table, scratch)
+        for b in range(force.shape[0]):
             m = np.sqrt(force[b, 0] ** 2 + force[b, 1] ** 2)
             dev = abs(m - fmag0[b]) / fmag0[b]
             if dev > fmag_dev[0]:
                 fmag_dev[0] = dev
     return pos
+
+
+def _pair_moment_error(model, out):
+    """Largest per-bond violation of ``torque_i + torque_j = (x_j - x_i) x F`` [N m].
+
+    The angular momentum balance of each pair (i receives F, j receives -F); it holds for
+    every bond separately, so a sum over bonds cannot hide a wrong torque.
+    """
+    p, b = model.particles, model.bonds
+    arm = p.position[b.j] - p.position[b.i]
+    cross = arm[:, 0] * out[:, 1] - arm[:, 1] * out[:, 0]
+    return float(np.abs(out[:, 2] + out[:, 3] - cross).max())
 
 
 @SETTINGS
@@ -155,37 +106,20 @@ def test_rigid_motion_keeps_prestress(seed, spin, spin_sign, spin_dt, vx, vy):
     m0 = b.moment.copy()
     omega = spin_sign * spin
     n_steps = int(np.ceil(2 * np.pi / (spin * dt)))
-    out = np.zeros((b.n, 4))
-    blocks = np.zeros((1, 3))
     dev = np.zeros(1)
+    kin = model._kinematics()._replace(position=p.position.copy(), velocity=p.velocity.copy())
+    opts = model._options(dt, False)._replace(track_energy=False, rotation=True)
+    out = model._scratch.bond_out
     _drive_rigid(
         x0,
         x0.mean(axis=0),
-        p.radius,
-        b.i,
-        b.j,
-        b.bond_class,
-        b.force,
-        b.moment,
-        b.state,
-        b.mode,
-        b.time_yield,
-        b.time_separation,
-        c.kn,
-        c.ks,
-        c.kr,
-        c.eta_n,
-        c.eta_s,
-        c.eta_r,
-        c.tensile_force,
-        c.cohesion_force,
-        c.tan_phi,
-        c.alpha,
-        out,
-        blocks,
+        kin,
+        model._bond_arrays(),
+        c,
+        model._scratch,
+        opts,
         omega,
         np.array([vx, vy]),
-        dt,
         n_steps,
         dev,
     )
@@ -209,19 +143,22 @@ def test_rigid_motion_keeps_prestress(seed, spin, spin_sign, spin_dt, vx, vy):
     assert np.max(np.abs(fn1 - fn0)) < tol * scale
     assert np.max(np.abs(fs1 - fs0)) < tol * scale
     np.testing.assert_allclose(b.moment, m0, rtol=0, atol=1e-12 * np.abs(m0).max())
-    # the assembly as a whole receives no net force or torque (about any point)
-    f, t = _gather(model, out)
+    # every pair balances its angular momentum (positions of the last driven step)
+    p.position[:] = kin.position
     fscale = np.abs(out[:, :2]).max()
-    assert np.abs(f.sum(axis=0)).max() < 1e-12 * fscale * b.n
-    xp = p.position
-    torque = np.sum(xp[:, 0] * f[:, 1] - xp[:, 1] * f[:, 0]) + t.sum()
-    assert abs(torque) < 1e-11 * fscale * b.n * np.abs(xp).max()
+    arm = np.linalg.norm(p.position[b.j] - p.position[b.i], axis=1).max()
+    assert _pair_moment_error(model, out) < 1e-12 * fscale * arm
 
 
 @SETTINGS
 @given(seed=st.integers(0, 10_000), rotation=st.booleans())
-def test_newtons_third_law(seed, rotation):
-    """Total internal force and total moment about the origin vanish for random states."""
+def test_newtons_third_law_per_bond(seed, rotation):
+    """Each bond pushes its ends equally and oppositely and balances its moments.
+
+    Per bond: ``torque_i + torque_j = (x_j - x_i) x F``; and one particle pass from rest
+    gives each particle the momentum ``dt (sum_{b: i = p} F_b - sum_{b: j = p} F_b)`` and
+    the spin ``dt sum torque / I``, i.e. the kernel gives i +F and j -F bond by bond.
+    """
     model, rng = _lattice_model(
         seed,
         nx=6,
@@ -235,13 +172,32 @@ def test_newtons_third_law(seed, rotation):
     b.moment[:] = rng.normal(scale=0.3, size=b.n)
     p.velocity[:] = rng.normal(scale=0.3, size=(p.n, 2))
     p.spin[:] = rng.normal(scale=30.0, size=p.n)
-    out = model._bond_pass(1e-5)
+    out = model._bond_pass(1e-5).copy()
+    scale = np.abs(out).max()
+    arm = np.linalg.norm(p.position[b.j] - p.position[b.i], axis=1).max()
+    assert _pair_moment_error(model, out) <= 1e-13 * scale * arm * 10
+    # the gather of the particle pass, from rest, without any other force
+    dt = 1e-3
+    n = p.n
+    kin = model._kinematics()._replace(
+        position=p.position.copy(),
+        velocity=np.zeros((n, 2)),
+        angle=np.zeros(n),
+        spin=np.zeros(n),
+        external_force=np.zeros((n, 2)),
+        external_torque=np.zeros(n),
+        constraint=np.zeros(n, np.uint8),
+    )
+    opts = model._options(dt, False)._replace(gravity_x=0.0, gravity_y=0.0, damping=0.0)
+    _kernels.particle_pass(
+        opts, kin, model._bond_arrays(), model.contacts, model._walls, model._scratch
+    )
     f, t = _gather(model, out)
-    scale = np.abs(out).max() * b.n
-    assert np.abs(f.sum(axis=0)).max() <= 1e-13 * scale
-    x = p.position
-    total_moment = np.sum(x[:, 0] * f[:, 1] - x[:, 1] * f[:, 0]) + t.sum()
-    assert abs(total_moment) <= 1e-13 * scale * np.abs(x).max() * 10
+    np.testing.assert_allclose(
+        kin.velocity * (p.mass / dt)[:, None], f, rtol=1e-12, atol=1e-12 * scale
+    )
+    if rotation:
+        np.testing.assert_allclose(kin.spin * p.inertia / dt, t, rtol=1e-12, atol=1e-12 * scale)
 
 
 @SETTINGS
@@ -258,7 +214,9 @@ def test_permutation_of_particles_changes_nothing(seed, rotation):
     model.particles.velocity[:] = rng.normal(scale=0.05, size=(model.particles.n, 2))
     model.particles.spin[:] = rng.normal(scale=5.0, size=model.particles.n)
     model.hold([0], "all")
-    model.particles.applied_force[3] = [0.5, -0.2]
+    load = np.zeros((model.particles.n, 2))
+    load[3] = [0.5, -0.2]
+    model.set_external_force(load)
     order = rng.permutation(model.particles.n)
     inverse = np.empty_like(order)
     inverse[order] = np.arange(order.size)
@@ -364,7 +322,7 @@ def test_unstable_step_is_refused_with_the_limit_in_the_message():
 
 def test_divergence_names_step_particle_and_quantity():
     model, _ = _lattice_model(1, viscous=False)
-    model.time_step = 3.0 * model.stable_time_step()  # bypass the guard on purpose
+    model.set_time_step(3.0 * model.stable_time_step(), allow_unstable=True)  # on purpose
     model.particles.velocity[5] = [1e-3, 0.0]
     with pytest.raises(solid.SimulationDiverged) as err:
         model.step(20_000)

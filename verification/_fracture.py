@@ -63,25 +63,13 @@ def random_disc(n_diameters: float, flat_deg: float = 10.0, seed: int = 1) -> ge
     return geometry.Packing(pos[keep], r[keep])
 
 
-def touching_wall(model, k: int) -> np.ndarray:
-    """Mask of the particles overlapping wall ``k`` now (its current, moved position)."""
-    p = model.particles
-    a = model._wall_p0[k]
-    e = model._wall_p1[k] - a
-    rel = p.position - a
-    u = np.clip(rel @ e / float(e @ e), 0.0, 1.0)
-    q = rel - u[:, None] * e[None, :]
-    return np.einsum("ij,ij->i", q, q) < p.radius**2
-
-
 def wall_force(model, k: int) -> np.ndarray:
-    """Total force [N] (2,) that wall ``k`` exerts on the particles touching it.
+    """Total force [N] (2,) that wall ``k`` exerts on the particles (`LatticeModel.wall_forces`).
 
-    ``model._wall_out`` holds each particle's summed wall force; restricted to the particles
-    touching wall ``k`` it is that wall's force as long as no particle touches two walls (true
-    for the platen tests here: the walls are far apart).
+    The model sums the disk-wall forces of each wall at every force evaluation; the force on
+    the particles is minus the force they exert on the wall.
     """
-    return model._wall_out[touching_wall(model, k), :2].sum(axis=0)
+    return -model.wall_forces()[k]
 
 
 def contact_model(

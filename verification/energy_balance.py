@@ -76,7 +76,7 @@ def simulate(pk, pairs, mp, fraction: float, duration: float) -> dict:
         "particles": int(pk.n), "bonds": int(b.n), "dt_fraction": fraction,
         "dt_s": model.time_step, "steps": n, "simulated_s": model.time,
         "separated": int(np.sum(b.state == solid.SEPARATED)),
-        "contact_rebuilds": int(getattr(model, "contact_rebuilds", 0)),
+        "contact_rebuilds": model.counters.verlet_rebuilds,
         "initial_J": rep.initial, "kinetic_J": rep.kinetic, "stored_J": rep.stored,
         "contact_dissipated_J": rep.contact, "slip_J": rep.slip, "broken_J": rep.broken,
         "external_work_J": rep.external_work, "final_balance_error_J": rep.balance_error,

@@ -12,8 +12,9 @@ message (none is refused here). Granite-like micro parameters of
 2. ``polydisperse``: `geometry.random_packing` with radius ratio 1:3 (2-6 mm), same vibration.
    Tolerance 1e-4.
 3. ``hole``: a hole of radius 5.5 r centred on a lattice site in the middle of a triangular
-   lattice, a sudden pressure of 1 GPa on its wall applied as ``applied_force`` on the
-   particles within 1.5 r of the wall: ``p * (2 pi R / n_wall) * t``, radially outward,
+   lattice, a sudden pressure of 1 GPa on its wall applied as external force
+   (`LatticeModel.set_external_force`) on the particles within 1.5 r of the wall:
+   ``p * (2 pi R / n_wall) * t``, radially outward,
    constant from t = 0. Bonds unbreakable (the case checks stability and the energy balance
    with external work, not fracture). The wall strain is about p / (2 mu) = 2 %: the measured
    balance error (2.0e-2 at 1 GPa, 1.9e-3 at 100 MPa, 1.9e-4 at 10 MPa) is proportional to the
@@ -126,7 +127,9 @@ def hole(mp, moduli, n, n_steps, strong: bool):
     wall = dist < hole_radius + 1.5 * r
     n_wall = int(wall.sum())
     arc = 2.0 * np.pi * hole_radius / n_wall
-    p.applied_force[wall] = (PRESSURE * arc * mp.thickness) * rel[wall] / dist[wall, None]
+    load = np.zeros((p.n, 2))
+    load[wall] = (PRESSURE * arc * mp.thickness) * rel[wall] / dist[wall, None]
+    model.set_external_force(load)
     x0 = p.position.copy()
     if strong:
         # a wall particle that breaks loose keeps its constant applied force and runs away:
@@ -140,7 +143,7 @@ def hole(mp, moduli, n, n_steps, strong: bool):
              "max_over_static": disp / static, "strengths": "rock" if strong else "unbreakable",
              "intact_fraction": model.intact_fraction(), "diverged": msg,
              "external_work_J": model.energy().external_work,
-             "net_applied_force_N": float(np.linalg.norm(p.applied_force.sum(axis=0)))}  # fmt: skip
+             "net_applied_force_N": float(np.linalg.norm(load.sum(axis=0)))}  # fmt: skip
     return err, tm["wall_s"], _params(model, extra)
 
 

@@ -13,8 +13,8 @@ white-noise velocities and spins (every mode, including the top of the spectrum)
    largest relative energy balance error over the run below 1e-4. 1.01 x and 1.1 x exact must
    grow: the velocity norm ``sqrt(sum m v^2 + I w^2)`` must grow by more than 10^3 (the
    error is the inverse growth, tolerance 1e-3), or the run raises `solid.SimulationDiverged`
-   (error 0). The steps above the predicted limit are set through ``model.time_step``
-   directly: this bypasses the guard of ``set_time_step`` on purpose.
+   (error 0). The steps above the predicted limit are set with
+   ``set_time_step(dt, allow_unstable=True)``: past the guard on purpose.
 3. ``set_time_step(1.01 x predicted)`` must raise `solid.UnstableTimeStep` with a message
    naming the limit (error 0 if so, 1 otherwise).
 4. Viscosity on, damping ratio 0.5 (`solid.BondClass.with_damping_ratio`, reduced mass m/2):
@@ -129,7 +129,7 @@ def _run(model, dt, n_steps, through_guard: bool):
     if through_guard:
         model.set_time_step(dt)
     else:
-        model.time_step = dt  # deliberately bypasses the set_time_step guard
+        model.set_time_step(dt, allow_unstable=True)  # deliberately past the guard
     v0 = _velocity_norm(model)
     worst, growth = 0.0, 1.0
     chunk = max(1, n_steps // 40)

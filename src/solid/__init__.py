@@ -7,7 +7,7 @@ relations of regular lattices. It imports ``geometry`` at most, never ``fluid`` 
 force is the force of j on i; moments and spins counter-clockwise positive.
 """
 
-from .contacts import ContactLaw, ContactState, Wall
+from .contacts import ContactLaw, ContactParams, ContactState, Wall
 from .continuum import (
     LatticeModuli,
     MicroParameters,
@@ -17,12 +17,21 @@ from .continuum import (
     triangular_lattice_moduli,
     triangular_micro_parameters,
 )
-from .linear import assemble_damping, assemble_stiffness, mass_vector
+from .linear import (
+    assemble_damping,
+    assemble_stiffness,
+    bond_blocks,
+    linear_bond_forces,
+    mass_vector,
+)
 from .model import (
     DEFAULT_SAFETY,
+    BondGeometry,
+    Counters,
     EnergyReport,
     LatticeModel,
     SimulationDiverged,
+    TimeStepLowered,
     UnstableTimeStep,
 )
 from .state import (
@@ -57,20 +66,26 @@ __all__ = [
     "YIELDED",
     "BondClass",
     "BondClassTable",
+    "BondGeometry",
     "Bonds",
     "ContactLaw",
+    "ContactParams",
     "ContactState",
+    "Counters",
     "EnergyReport",
     "LatticeModel",
     "LatticeModuli",
     "MicroParameters",
     "Particles",
     "SimulationDiverged",
+    "TimeStepLowered",
     "UnstableTimeStep",
     "Wall",
     "assemble_damping",
     "assemble_stiffness",
+    "bond_blocks",
     "critical_time_step",
+    "linear_bond_forces",
     "mass_vector",
     "square_lattice_moduli",
     "square_micro_parameters",

@@ -7,10 +7,11 @@ positive in tension (so contact normal forces are <= 0: no tension). Units SI.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 
-from . import _kernels
+from . import _kernels, _kernels_setup
 
 
 @dataclass(frozen=True)
@@ -97,19 +98,39 @@ class ContactLaw:
             **rolling,
         )
 
-    def params(self) -> np.ndarray:
-        """Kernel parameter vector (kn, ks, mu, eta_n, eta_s, k_roll, mu_roll)."""
-        return np.array(
-            [
-                self.normal_stiffness,
-                self.shear_stiffness,
-                np.tan(np.radians(self.friction_angle)),
-                self.normal_viscosity,
-                self.shear_viscosity,
-                self.rolling_stiffness,
-                self.rolling_friction,
-            ]
+    def params(self) -> ContactParams:
+        """The law as the kernels read it (`ContactParams`)."""
+        ks, k_roll = float(self.shear_stiffness), float(self.rolling_stiffness)
+        return ContactParams(
+            kn=float(self.normal_stiffness),
+            ks=ks,
+            mu=float(np.tan(np.radians(self.friction_angle))),
+            eta_n=float(self.normal_viscosity),
+            eta_s=float(self.shear_viscosity),
+            k_roll=k_roll,
+            mu_roll=float(self.rolling_friction),
+            inv_ks=1.0 / ks if ks > 0.0 else 0.0,
+            inv_k_roll=1.0 / k_roll if k_roll > 0.0 else 0.0,
         )
+
+
+class ContactParams(NamedTuple):
+    """A `ContactLaw` as the kernels read it.
+
+    ``kn, ks`` [N/m], ``mu = tan(friction angle)`` [-], ``eta_n, eta_s`` [N s/m], ``k_roll``
+    [N m/rad], ``mu_roll`` [-], and the reciprocals ``inv_ks = 1/ks``, ``inv_k_roll = 1/k_roll``
+    (0 where the spring is 0).
+    """
+
+    kn: float
+    ks: float
+    mu: float
+    eta_n: float
+    eta_s: float
+    k_roll: float
+    mu_roll: float
+    inv_ks: float
+    inv_k_roll: float
 
 
 @dataclass
@@ -144,13 +165,15 @@ class Wall:
             raise ValueError(f"remove_at must be >= 0 [s], got {self.remove_at!r}")
 
 
-@dataclass
-class ContactState:
+class ContactState(NamedTuple):
     """Verlet list and per-contact history (structure of arrays, ``n_contacts`` pairs).
 
     ``i, j`` (i < j, sorted), ``bond`` (bond index of the pair or -1), ``shear_force`` [N] and
-    ``rolling_moment`` [N m] histories, ``out`` (Fx, Fy, torque_i, torque_j) of the force on i,
-    the CSR gather, and ``reference_position`` (positions at the last rebuild).
+    ``rolling_moment`` [N m] histories (contact-law signs: the force of j on i),
+    ``out (n_contacts, 4)`` (Fx, Fy, torque_i, torque_j) of the force on i [N, N m], the CSR
+    gather ``offsets, entries`` (as for bonds), ``reference_position`` (positions at the last
+    rebuild) [m] and ``energy_blocks`` (dissipation per block) [J]. A named tuple of arrays:
+    the kernels receive it as it is.
     """
 
     i: np.ndarray
@@ -190,28 +213,73 @@ class ContactState:
         """Verlet list of pairs with gap < ``skin`` [m]; history copied from ``previous``."""
         n = position.shape[0]
         bond_start = np.searchsorted(bonds.i, np.arange(n + 1)).astype(np.int64)
-        pi, pj, pb = _kernels.build_pairs(
-            position, radius, float(skin), bond_start, bonds.j, bonds.state
-        )
+        pi, pj, pb = _kernels_setup.build_pairs(position, radius, float(skin), bond_start, bonds.j)
         fs = np.zeros(pi.size)
         mr = np.zeros(pi.size)
         if previous is not None and previous.n:
-            _kernels.transfer_history(
-                previous.i, previous.j, previous.shear_force, previous.rolling_moment,
-                pi, pj, fs, mr,
-            )  # fmt: skip
-        offsets, entries = _kernels.build_csr(n, pi, pj)
+            old = previous
+            _kernels_setup.transfer_history(
+                old.i, old.j, old.shear_force, old.rolling_moment, pi, pj, fs, mr
+            )
+        return cls._assembled(n, pi, pj, pb, fs, mr, np.zeros((pi.size, 4)), position.copy())
+
+    @classmethod
+    def _assembled(cls, n, pi, pj, pb, fs, mr, out, reference_position) -> ContactState:
+        offsets, entries = _kernels_setup.build_csr(n, pi, pj)
         return cls(
             i=pi,
             j=pj,
             bond=pb,
             shear_force=fs,
             rolling_moment=mr,
-            out=np.zeros((pi.size, 4)),
+            out=out,
             offsets=offsets,
             entries=entries,
-            reference_position=position.copy(),
+            reference_position=reference_position,
             energy_blocks=np.zeros((max(1, -(-pi.size // _kernels.BLOCK)), 1)),
+        )
+
+    def renumbered(self, new_index_of_old, new_bond_of_old) -> ContactState:
+        """The contacts after a particle and bond renumbering (see `Bonds.renumbering`).
+
+        ``new_index_of_old[p]`` is the new index of old particle p (-1: removed) and
+        ``new_bond_of_old[b]`` that of old bond b (-1: dropped). Pairs with a removed end are
+        dropped; a pair whose ends change places flips its shear force, rolling moment and
+        force, and swaps its torques; the list is re-sorted by ``(i, j)``.
+        """
+        new_index_of_old = np.asarray(new_index_of_old)
+        n = int(np.count_nonzero(new_index_of_old >= 0))
+        a = new_index_of_old[self.i]
+        b = new_index_of_old[self.j]
+        kept = np.flatnonzero((a >= 0) & (b >= 0))
+        a, b = a[kept], b[kept]
+        swap = a > b
+        lo, hi = np.where(swap, b, a), np.where(swap, a, b)
+        key = np.lexsort((hi, lo))
+        rows = kept[key]
+        sign = np.where(swap[key], -1.0, 1.0)
+        out = self.out[rows].copy()
+        out[:, :2] *= sign[:, None]
+        flip = swap[key]
+        out[flip, 2], out[flip, 3] = self.out[rows[flip], 3], self.out[rows[flip], 2]
+        bond = self.bond[rows]
+        bond = np.where(bond >= 0, np.asarray(new_bond_of_old)[np.maximum(bond, 0)], -1)
+        ref = self.reference_position
+        if ref.shape[0] == new_index_of_old.shape[0]:
+            moved = np.empty((n, 2))
+            moved[new_index_of_old[new_index_of_old >= 0]] = ref[new_index_of_old >= 0]
+            ref = moved
+        else:  # placeholder of an empty list
+            ref = ref.copy()
+        return self._assembled(
+            n,
+            lo[key].astype(np.int32),
+            hi[key].astype(np.int32),
+            bond.astype(np.int64),
+            self.shear_force[rows] * sign,
+            self.rolling_moment[rows] * sign,
+            out,
+            ref,
         )
 
     def touching(self, position, radius, bond_state) -> np.ndarray:

@@ -66,6 +66,52 @@ def bond_blocks(particles: Particles, bonds: Bonds, k_n, k_s, k_r, rotation=True
     return blocks, dofs
 
 
+def bond_frames(position, radius, bond_i, bond_j):
+    """Per-bond ``(d, n, s, a_i, a_j)`` of the given positions.
+
+    Length [m], unit normal i->j and tangent ``(nb, 2)``, lever arms [m]
+    ``a_i = d r_i / (r_i + r_j)``, ``a_j = d - a_i``.
+    """
+    dx = position[bond_j] - position[bond_i]
+    d = np.linalg.norm(dx, axis=1)
+    n = dx / d[:, None]
+    s = np.column_stack([-n[:, 1], n[:, 0]])
+    ai = d * radius[bond_i] / (radius[bond_i] + radius[bond_j])
+    return d, n, s, ai, d - ai
+
+
+def linear_bond_forces(particles: Particles, bonds: Bonds, table: BondClassTable, u, position=None):
+    """Bond forces of the linearised bond law for displacements ``u`` (module docstring).
+
+    ``F = Kn (delta.n) n + Ks (delta.s) s`` [N], the force of j on i (tension positive), and
+    ``M = d^2 Kr (theta_j - theta_i)`` [N m] on i, with
+    ``delta = u_j - u_i - (a_i theta_i + a_j theta_j) s`` about ``position`` (default the
+    current positions) [m]. ``u`` is ``(n, 3)`` (displacements [m], rotations [rad]) or
+    ``(n, 2)`` (no rotations). Separated bonds carry nothing.
+
+    Returns
+    -------
+    (ndarray (nb, 2), ndarray (nb,))
+        Forces [N] and moments [N m].
+    """
+    x = particles.position if position is None else position
+    u = np.asarray(u, dtype=float)
+    if u.shape[1] == 2:
+        u = np.column_stack([u, np.zeros(u.shape[0])])
+    bi, bj, cls = bonds.i, bonds.j, bonds.bond_class
+    d, n, s, ai, aj = bond_frames(x, particles.radius, bi, bj)
+    lever = ai * u[bi, 2] + aj * u[bj, 2]
+    delta = u[bj, :2] - u[bi, :2] - lever[:, None] * s
+    dn = np.einsum("ij,ij->i", delta, n)
+    ds = np.einsum("ij,ij->i", delta, s)
+    force = (table.kn[cls] * dn)[:, None] * n + (table.ks[cls] * ds)[:, None] * s
+    moment = d * d * table.kr[cls] * (u[bj, 2] - u[bi, 2])
+    sep = bonds.state == SEPARATED
+    force[sep] = 0.0
+    moment[sep] = 0.0
+    return force, moment
+
+
 def assemble_stiffness(particles: Particles, bonds: Bonds, table: BondClassTable, rotation=True):
     """Sparse stiffness matrix ``K`` [N/m, N/rad, N m/rad] of the linearised lattice (CSR)."""
     return _assemble(particles, bonds, (table.kn, table.ks, table.kr), rotation)
@@ -102,11 +148,13 @@ def held_dofs(particles: Particles, rotation=True) -> np.ndarray:
     return np.column_stack(cols).ravel()
 
 
-def gershgorin_bound(particles: Particles, bonds: Bonds, k_n, k_s, k_r, rotation=True):
+def gershgorin_bound(particles: Particles, bonds: Bonds, k_n, k_s, k_r, rotation=True, extra=None):
     """Upper bound on the largest eigenvalue of ``M^-1/2 A M^-1/2`` for a bond matrix A.
 
     Diagonal blocks of each particle are summed exactly before taking absolute values;
     off-diagonal blocks (one per bond) add their absolute row sums. Held DOFs are removed.
+    ``extra`` (n,) [same unit] is added to the rows of each particle's free translational
+    DOFs (a per-particle stiffness the bond matrix does not hold, e.g. the pore fluid's).
     Returns the bound [1/s^2 for stiffness, 1/s for damping].
     """
     per = 3 if rotation else 2
@@ -129,4 +177,11 @@ def gershgorin_bound(particles: Particles, bonds: Bonds, k_n, k_s, k_r, rotation
         np.add.at(off_rows, dofs[:, :per].ravel(), np.abs(scaled[:, :per, per:]).sum(2).ravel())
         np.add.at(off_rows, dofs[:, per:].ravel(), np.abs(scaled[:, per:, :per]).sum(2).ravel())
     rows = np.abs(diag).sum(axis=2).ravel() + off_rows
+    if extra is not None:
+        add = np.zeros((n, per))
+        add[:, 0] = extra
+        add[:, 1] = extra
+        add = add.ravel()
+        add[held_dofs(particles, rotation)] = 0.0
+        rows = rows + add
     return float(rows.max()) if rows.size else 0.0

@@ -1,14 +1,23 @@
-"""The lattice model: state, options, the stable step, stepping, energy and divergence checks."""
+"""The lattice model: state, options, the stable step, stepping, energy and divergence checks.
+
+`LatticeModel` declares all of its state (``__slots__``: no attribute is created after
+construction). Its arrays are handed to the kernels bundled in the named tuples of
+`solid._kernels` (docs/solid.md, architecture).
+"""
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+import time as _time
+import warnings
+from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 
 from particle_lattice.geometry import Packing, find_bonds, morton_order
 
-from . import _kernels
+from . import _kernels, _kernels_setup
+from ._kernels import BOOKED
 from .contacts import ContactLaw, ContactState, Wall, contact_omega2_bound
 from .state import (
     HOLD_ALL,
@@ -16,6 +25,9 @@ from .state import (
     HOLD_X,
     HOLD_Y,
     INTACT,
+    MODE_SHEAR,
+    MODE_TENSILE,
+    SEPARATED,
     BondClass,
     BondClassTable,
     Bonds,
@@ -27,7 +39,19 @@ DEFAULT_SAFETY = 0.9  # default step = DEFAULT_SAFETY * predicted stable step
 
 
 class UnstableTimeStep(ValueError):
-    """A requested time step exceeds the predicted stable limit."""
+    """A time step exceeds the predicted stable limit.
+
+    ``time_step`` and ``limit`` [s] hold the refused step and the limit (None if unknown).
+    """
+
+    def __init__(self, message, time_step=None, limit=None):
+        super().__init__(message)
+        self.time_step = time_step
+        self.limit = limit
+
+
+class TimeStepLowered(UserWarning):
+    """`LatticeModel.hold` or `LatticeModel.release` lowered the time step below the new limit."""
 
 
 class SimulationDiverged(RuntimeError):
@@ -47,10 +71,11 @@ class EnergyReport:
     ``balance_error = kinetic + stored + dissipated - (initial + external_work)``, where
     dissipated = damping + viscous + slip + broken + contact + removed (the kinetic and stored
     energy of particles taken out by `LatticeModel.remove_particles`), ``stored`` holds bonds,
-    contacts and walls, and ``external_work`` includes the work of moving walls. The kinetic
-    energy is the leapfrog one, ``1/2 m v(t - dt/2) . v(t + dt/2)`` (plus rotation), which the
-    scheme conserves exactly for a linear undamped system. Bond bookkeeping is exact for linear
-    systems; contacts are booked to first order in the step.
+    contacts and walls, ``external_work`` includes the work of moving walls, and ``contact``
+    the dissipation of disk-disk and disk-wall contacts. The kinetic energy is the leapfrog one,
+    ``1/2 m v(t - dt/2) . v(t + dt/2)`` (plus rotation), which the scheme conserves exactly for
+    a linear undamped system. Bond bookkeeping is exact for linear systems; contacts are booked
+    to first order in the step.
     """
 
     time: float
@@ -76,7 +101,55 @@ class EnergyReport:
         return self.kinetic + self.stored + self.dissipated - (self.initial + self.external_work)
 
 
-@dataclass
+@dataclass(frozen=True)
+class Counters:
+    """Event counts of a model since its construction (`LatticeModel.counters`).
+
+    ``steps``; ``verlet_rebuilds`` and ``verlet_rebuild_seconds`` [s] (wall time of the contact
+    list builds, the neighbour search included); ``bonds_yielded_tensile`` and
+    ``bonds_yielded_shear`` (bonds that have yielded, by failure mode, whether separated since
+    or not) and ``bonds_separated_tensile``, ``bonds_separated_shear`` (separated, by the mode
+    of their yield). Bonds taken out with removed particles still count.
+    """
+
+    steps: int
+    verlet_rebuilds: int
+    verlet_rebuild_seconds: float
+    bonds_yielded_tensile: int
+    bonds_yielded_shear: int
+    bonds_separated_tensile: int
+    bonds_separated_shear: int
+
+
+class BondGeometry(NamedTuple):
+    """Current geometry of every bond (`LatticeModel.bond_geometry`), arrays ``(n_bonds,)``.
+
+    ``length`` ``d = |x_j - x_i|`` [m]; ``opening`` ``d - r_i - r_j`` [m] (the gap between the
+    disk surfaces, negative where they overlap); ``stretch`` ``F_n / Kn`` [m], the elastic
+    stretch of the stored normal force (positive in tension, 0 for separated bonds).
+    """
+
+    length: np.ndarray
+    opening: np.ndarray
+    stretch: np.ndarray
+
+
+def _bond_counts(bonds: Bonds, rows=None) -> np.ndarray:
+    """(yielded tensile, yielded shear, separated tensile, separated shear) of ``bonds[rows]``."""
+    mode = bonds.mode if rows is None else bonds.mode[rows]
+    state = bonds.state if rows is None else bonds.state[rows]
+    sep = state == SEPARATED
+    return np.array(
+        [
+            np.count_nonzero(mode == MODE_TENSILE),
+            np.count_nonzero(mode == MODE_SHEAR),
+            np.count_nonzero(sep & (mode == MODE_TENSILE)),
+            np.count_nonzero(sep & (mode == MODE_SHEAR)),
+        ],
+        dtype=np.int64,
+    )
+
+
 class LatticeModel:
     """A bonded particle lattice ready to step.
 
@@ -86,110 +159,182 @@ class LatticeModel:
     bonds : Bonds
     classes : BondClassTable
     rotation : bool
-        Integrate spins and rotations (off: particles translate only; costs nothing).
+        Integrate spins and rotations (off: particles translate only; costs nothing). Fixed at
+        construction.
     viscosity : bool
-        Apply bond viscosities (off, or all zero: costs nothing).
+        Apply bond viscosities (off, or all zero: costs nothing). Fixed at construction.
     gravity : (float, float)
-        Gravitational acceleration [m/s^2].
+        Gravitational acceleration [m/s^2]; may be changed between steps.
     local_damping : float
-        Local non-viscous damping coefficient in ``[0, 1)`` (dynamic relaxation).
+        Local non-viscous damping coefficient in ``[0, 1)`` (dynamic relaxation); may be
+        changed between steps (it enters the stable step).
     time_step : float or None
-        Step [s]; ``None`` takes ``DEFAULT_SAFETY`` times the predicted stable step. A larger
-        step than the predicted limit is refused with `UnstableTimeStep`.
+        Step [s]; ``None`` takes ``DEFAULT_SAFETY`` times the predicted stable step (refused
+        when that is not finite, e.g. a lone particle without bonds or contacts). A step
+        above the predicted limit is refused with `UnstableTimeStep`, at construction and on
+        assignment (``model.time_step = dt`` is `set_time_step`).
     track_energy : bool
-        Accumulate external work and dissipation every step.
+        Accumulate external work and dissipation every step. Fixed at construction.
     check_interval : int
         Steps between checks for non-finite or runaway values (>= 1).
     parallel : bool or None
         Use the threaded passes; ``None`` chooses them from ``PARALLEL_MIN_BONDS`` bonds up.
     contact_law : ContactLaw or None
         Law of non-bonded contacts (separated bonds, fragments, loose grains); ``None``: no
-        contact detection at all.
+        contact detection at all. Fixed at construction.
     walls : list of Wall
-        Rigid segments (need a ``wall_law`` or a ``contact_law``).
+        Rigid segments (need a ``wall_law`` or a ``contact_law``). Their end points and
+        velocity are read at construction; ``remove_at`` may be changed later.
     wall_law : ContactLaw or None
-        Law of disk-wall contacts (default: ``contact_law``).
+        Law of disk-wall contacts (default: ``contact_law``): the same law as disk-disk
+        contacts, the wall a partner of infinite mass and inertia (docs/solid.md, walls).
     skin : float or None
         Verlet skin [m] (default 0.3 of the smallest radius); the list is rebuilt when a particle
         has moved 0.4 skin since the last build.
+    time : float
+        Time at the start [s].
+
+    Attributes
+    ----------
+    particles, bonds, classes, contacts, time, step_count, parallel
+        The state (`Particles`, `Bonds`, `BondClassTable`, `ContactState`), the time [s] and
+        the number of steps done.
     """
 
-    particles: Particles
-    bonds: Bonds
-    classes: BondClassTable
-    rotation: bool = True
-    viscosity: bool = True
-    gravity: tuple[float, float] = (0.0, 0.0)
-    local_damping: float = 0.0
-    time_step: float | None = None
-    track_energy: bool = False
-    check_interval: int = 200
-    parallel: bool | None = None
-    contact_law: ContactLaw | None = None
-    walls: list = field(default_factory=list)
-    wall_law: ContactLaw | None = None
-    skin: float | None = None
-    time: float = 0.0
-    step_count: int = 0
-    _csr: tuple = field(default=None, repr=False)
-    _out: np.ndarray = field(default=None, repr=False)
-    _energy: np.ndarray = field(default=None, repr=False)
-    _initial_energy: float = field(default=None, repr=False)
-    _stable: float = field(default=None, repr=False)
+    __slots__ = (
+        "particles",
+        "bonds",
+        "classes",
+        "contacts",
+        "parallel",
+        "time",
+        "step_count",
+        "_rotation",
+        "_viscosity",
+        "_gravity",
+        "_local_damping",
+        "_time_step",
+        "_track_energy",
+        "_check_interval",
+        "_contact_law",
+        "_walls_list",
+        "_wall_law",
+        "_skin",
+        "_c_params",
+        "_w_params",
+        "_walls",
+        "_csr",
+        "_scratch",
+        "_ledger",
+        "_initial_energy",
+        "_stable",
+        "_primed",
+        "_extra_omega2",
+        "_verlet_rebuilds",
+        "_verlet_seconds",
+        "_removed_bond_counts",
+    )
 
-    def __post_init__(self):
-        if not 0.0 <= self.local_damping < 1.0:
-            raise ValueError(f"local_damping must be in [0, 1), got {self.local_damping!r}")
-        if int(self.check_interval) < 1:
-            raise ValueError(f"check_interval must be >= 1, got {self.check_interval!r}")
-        g = np.asarray(self.gravity, dtype=float)
-        if g.shape != (2,) or not np.all(np.isfinite(g)):
-            raise ValueError(f"gravity must be two finite numbers [m/s^2], got {self.gravity!r}")
-        nb = self.bonds.n
-        if nb and (
-            self.bonds.i.max() >= self.particles.n or self.bonds.j.max() >= self.particles.n
-        ):
+    def __init__(
+        self,
+        particles: Particles,
+        bonds: Bonds,
+        classes: BondClassTable,
+        rotation: bool = True,
+        viscosity: bool = True,
+        gravity: tuple[float, float] = (0.0, 0.0),
+        local_damping: float = 0.0,
+        time_step: float | None = None,
+        track_energy: bool = False,
+        check_interval: int = 200,
+        parallel: bool | None = None,
+        contact_law: ContactLaw | None = None,
+        walls=(),
+        wall_law: ContactLaw | None = None,
+        skin: float | None = None,
+        time: float = 0.0,
+    ):
+        if not isinstance(particles, Particles):
+            raise TypeError(f"particles must be solid.Particles, got {type(particles).__name__}")
+        if not isinstance(bonds, Bonds):
+            raise TypeError(f"bonds must be solid.Bonds, got {type(bonds).__name__}")
+        if not isinstance(classes, BondClassTable):
+            raise TypeError(f"classes must be solid.BondClassTable, got {type(classes).__name__}")
+        self.particles = particles
+        self.bonds = bonds
+        self.classes = classes
+        self._rotation = bool(rotation)
+        self._viscosity = bool(viscosity)
+        self._track_energy = bool(track_energy)
+        self.parallel = parallel
+        if not (np.isfinite(time)):
+            raise ValueError(f"time must be a finite number [s], got {time!r}")
+        self.time = float(time)
+        self.step_count = 0
+        self._local_damping = _checked_damping(local_damping)
+        self._check_interval = _checked_interval(check_interval)
+        self._gravity = _checked_gravity(gravity)
+        nb = bonds.n
+        if nb and (bonds.i.max() >= particles.n or bonds.j.max() >= particles.n):
             raise ValueError("bond particle index out of range")
-        if nb and int(self.bonds.bond_class.max()) >= self.classes.n_classes:
+        if nb and int(bonds.bond_class.max()) >= classes.n_classes:
             raise ValueError(
-                f"bond_class {int(self.bonds.bond_class.max())} has no entry in the class table "
-                f"(n_classes = {self.classes.n_classes})"
+                f"bond_class {int(bonds.bond_class.max())} has no entry in the class table "
+                f"(n_classes = {classes.n_classes})"
             )
-        self.walls = list(self.walls)
-        for w in self.walls:
+        walls = list(walls)
+        for w in walls:
             if not isinstance(w, Wall):
                 raise TypeError(f"walls must be solid.Wall objects, got {type(w).__name__}")
-        if self.walls and self.wall_law is None:
-            if self.contact_law is None:
+        for name, law in (("contact_law", contact_law), ("wall_law", wall_law)):
+            if law is not None and not isinstance(law, ContactLaw):
+                raise TypeError(f"{name} must be a solid.ContactLaw, got {type(law).__name__}")
+        if walls and wall_law is None:
+            if contact_law is None:
                 raise ValueError("walls need a wall_law or a contact_law")
-            self.wall_law = self.contact_law
-        if self.skin is None:
-            self.skin = 0.3 * float(self.particles.radius.min()) if self.particles.n else 0.0
-        if not (np.isfinite(self.skin) and self.skin > 0):
-            raise ValueError(f"skin must be a finite number > 0 [m], got {self.skin!r}")
-        n = self.particles.n
-        nw = len(self.walls)
-        self._wall_p0 = np.array([w.start for w in self.walls], dtype=float).reshape(nw, 2)
-        self._wall_p1 = np.array([w.end for w in self.walls], dtype=float).reshape(nw, 2)
-        self._wall_v = np.array([w.velocity for w in self.walls], dtype=float).reshape(nw, 2)
-        self._wall_active = np.array([w.remove_at > self.time for w in self.walls], dtype=bool)
-        self._wall_fs = np.zeros((n if nw else 0, nw))
-        self._wall_out = np.zeros((n if nw else 1, 3))
-        self._wall_near = np.ones(n if nw else 1, dtype=np.uint8)
-        self._w_params = (self.wall_law or self.contact_law or ContactLaw(1.0, 0.0)).params()
-        self._c_params = (self.contact_law or ContactLaw(1.0, 0.0)).params()
-        self.contacts = ContactState.empty(n)
-        self._rebuild_topology()
-        self._energy = np.zeros(26)
+            wall_law = contact_law
+        self._walls_list = walls
+        self._contact_law = contact_law
+        self._wall_law = wall_law
+        if skin is None:
+            skin = 0.3 * float(particles.radius.min()) if particles.n else 0.0
+        if not (np.isfinite(skin) and skin > 0):
+            raise ValueError(f"skin must be a finite number > 0 [m], got {skin!r}")
+        self._skin = float(skin)
+        self._c_params = (contact_law or ContactLaw(1.0, 0.0)).params()
+        self._w_params = (wall_law or contact_law or ContactLaw(1.0, 0.0)).params()
+        self._walls = _new_walls(walls, particles.n, self.time)
+        self._extra_omega2 = None
+        self._verlet_rebuilds = 0
+        self._verlet_seconds = 0.0
+        self._removed_bond_counts = np.zeros(4, dtype=np.int64)
+        self.contacts = ContactState.empty(particles.n)
+        self._ledger = _kernels.new_ledger()
+        self._initial_energy = 0.0
+        self._csr = None
+        self._scratch = None
+        self._stable = None
         self._primed = False
+        self._time_step = None
+        self._rebuild_topology()
         limit = self.stable_time_step()
-        if self.time_step is None:
-            self.time_step = DEFAULT_SAFETY * limit
+        if time_step is None:
+            if not np.isfinite(limit):
+                raise ValueError(self._why_no_default_step(limit))
+            self._time_step = DEFAULT_SAFETY * limit
         else:
-            self.set_time_step(self.time_step)
-        if self.contact_law is not None:
+            self.set_time_step(time_step)
+        if contact_law is not None:
             self._rebuild_contacts()
         self._initial_energy = self._mechanical_energy_now()
+
+    def __repr__(self) -> str:
+        return (
+            f"LatticeModel(n_particles={self.particles.n}, n_bonds={self.bonds.n}, "
+            f"n_classes={self.classes.n_classes}, contacts={self._contact_law is not None}, "
+            f"n_walls={len(self._walls_list)}, time={self.time:.6g} s, "
+            f"time_step={self._time_step:.6g} s, step_count={self.step_count})"
+        )
 
     # --- construction helpers -------------------------------------------------------------
     @classmethod
@@ -205,101 +350,349 @@ class LatticeModel:
     ) -> LatticeModel:
         """Bond all touching disks of a packing with one class (or class 0 of a list).
 
-        Particles are put in Morton order when ``reorder`` (keeps bonded neighbours close in
-        memory); ``model.order`` maps new to original indices.
+        The particles are reordered: with ``reorder`` (the default) they are put in Morton
+        order of their positions (`geometry.morton_order`; keeps bonded neighbours close in
+        memory, 3-7x faster steps). ``model.particles.id[k]`` is the index in ``packing`` of
+        particle k, so ``packing.position[model.particles.id]`` is ``model.particles.position``.
+        The bonds are those of `geometry.find_bonds` on the reordered packing, sorted by
+        ``(i, j)`` (`Bonds.from_pairs`; ``model.bonds.id`` is the row of that pair list).
+        ``options`` are those of `LatticeModel`.
         """
         order = morton_order(packing.position) if reorder else np.arange(packing.n)
         packing = packing.subset(order)
         classes = bond_class if isinstance(bond_class, list | tuple) else [bond_class]
         particles = Particles.from_packing(packing, density, thickness)
+        particles.id = np.asarray(order, dtype=np.int64).copy()
         bonds = Bonds.from_pairs(find_bonds(packing, gap_tolerance))
-        model = cls(particles, bonds, BondClassTable.from_classes(classes), **options)
-        model.order = order
-        return model
+        return cls(particles, bonds, BondClassTable.from_classes(classes), **options)
 
-    def _rebuild_topology(self):
-        offsets, entries = _kernels.build_csr(self.particles.n, self.bonds.i, self.bonds.j)
+    def _rebuild_topology(self, vis_prev=None) -> None:
+        """Gather, scratch and per-block arrays for the current particles and bonds."""
+        offsets, entries = _kernels_setup.build_csr(self.particles.n, self.bonds.i, self.bonds.j)
         self._csr = (offsets, entries)
-        self._out = np.zeros((self.bonds.n, 4))
-        nbb = max(1, -(-self.bonds.n // _kernels.BLOCK))
+        nb = self.bonds.n
+        nbb = max(1, -(-nb // _kernels.BLOCK))
         npb = max(1, -(-self.particles.n // _kernels.BLOCK))
-        self._bond_blocks = np.zeros((nbb, 3))
-        self._particle_blocks = np.zeros((npb, 6))
-        self._wall_energy = np.zeros((npb, 2))
-        self._vis_prev = np.zeros((self.bonds.n if self.track_energy else 0, 3))
+        if vis_prev is None:
+            vis_prev = np.zeros((nb if self._track_energy else 0, 3))
+        self._scratch = _kernels.Scratch(
+            bond_out=np.zeros((nb, 4)),
+            bond_blocks=np.zeros((nbb, 3)),
+            vis_prev=vis_prev,
+            particle_blocks=np.zeros((npb, 6)),
+        )
+        w = self._walls
+        if w.energy_blocks.shape[0] != npb:
+            total = w.force_blocks.sum(axis=0)
+            force_blocks = np.zeros((npb,) + total.shape)
+            force_blocks[0] = total
+            self._walls = w._replace(energy_blocks=np.zeros((npb, 2)), force_blocks=force_blocks)
         self._stable = None
         self._primed = False
 
-    # --- time step --------------------------------------------------------------------------
+    # --- fixed options ----------------------------------------------------------------------
+    @property
+    def rotation(self) -> bool:
+        """Whether spins and rotations are integrated (fixed at construction)."""
+        return self._rotation
+
+    @property
+    def viscosity(self) -> bool:
+        """Whether bond viscosities are applied (fixed at construction)."""
+        return self._viscosity
+
+    @property
+    def track_energy(self) -> bool:
+        """Whether the energy ledger is kept (fixed at construction)."""
+        return self._track_energy
+
+    @property
+    def contact_law(self) -> ContactLaw | None:
+        """Law of non-bonded contacts, or None (fixed at construction)."""
+        return self._contact_law
+
+    @property
+    def wall_law(self) -> ContactLaw | None:
+        """Law of disk-wall contacts, or None (fixed at construction)."""
+        return self._wall_law
+
+    @property
+    def walls(self) -> list:
+        """The `Wall` objects (their ``remove_at`` may be changed; the rest is read once)."""
+        return self._walls_list
+
+    @property
+    def skin(self) -> float:
+        """Verlet skin [m] (fixed at construction)."""
+        return self._skin
+
     @property
     def viscous(self) -> bool:
         """Whether viscous bond forces are computed."""
-        return bool(self.viscosity and self.classes.viscous)
+        return bool(self._viscosity and self.classes.viscous)
+
+    # --- options that may change between steps ----------------------------------------------
+    @property
+    def gravity(self) -> tuple[float, float]:
+        """Gravitational acceleration (g_x, g_y) [m/s^2]; assignment is validated."""
+        return self._gravity
+
+    @gravity.setter
+    def gravity(self, value) -> None:
+        self._gravity = _checked_gravity(value)
+
+    @property
+    def check_interval(self) -> int:
+        """Steps between divergence checks (>= 1); assignment is validated."""
+        return self._check_interval
+
+    @check_interval.setter
+    def check_interval(self, value) -> None:
+        self._check_interval = _checked_interval(value)
+
+    @property
+    def local_damping(self) -> float:
+        """Local non-viscous damping coefficient in ``[0, 1)``.
+
+        Assignment is validated and re-derives the stable limit (it is divided by
+        ``sqrt(1 + alpha)``); a value whose limit falls below the current step is refused
+        with `UnstableTimeStep`.
+        """
+        return self._local_damping
+
+    @local_damping.setter
+    def local_damping(self, value) -> None:
+        value = _checked_damping(value)
+        old, old_stable = self._local_damping, self._stable
+        self._local_damping = value
+        self._stable = None
+        limit = self.stable_time_step()
+        if self._time_step > limit:
+            self._local_damping, self._stable = old, old_stable
+            raise UnstableTimeStep(
+                f"local_damping {value!r} lowers the stable limit to {limit:.6g} s, below the "
+                f"time_step {self._time_step:.6g} s; lower the step first (set_time_step)",
+                self._time_step,
+                limit,
+            )
+
+    # --- time step --------------------------------------------------------------------------
+    @property
+    def time_step(self) -> float:
+        """The step [s]. Assignment is `set_time_step`: a step above the limit is refused."""
+        return self._time_step
+
+    @time_step.setter
+    def time_step(self, dt: float) -> None:
+        self.set_time_step(dt)
 
     def stable_time_step(self) -> float:
         """Predicted stable step [s] (Gershgorin bound, docs/design.md), cached per topology.
 
-        With local damping ``alpha`` the bound is divided by ``sqrt(1 + alpha)``.
+        The bound covers bonds, a bound for contacts and walls, and the extra per-particle
+        stiffness of `set_extra_stiffness`; with local damping ``alpha`` it is divided by
+        ``sqrt(1 + alpha)``.
         """
         if self._stable is None:
             extra = 0.0
-            law = self.contact_law or self.wall_law
+            law = self._contact_law or self._wall_law
             if law is not None:
-                extra = contact_omega2_bound(self.particles, law, self.rotation, bool(self.walls))
+                extra = contact_omega2_bound(
+                    self.particles, law, self._rotation, bool(self._walls_list)
+                )
             # local damping amplifies the force of the highest mode up to (1 + alpha) F:
             # the leapfrog limit becomes 2 / sqrt((1 + alpha) omega_max^2)
             self._stable = stable_time_step(
-                self.particles, self.bonds, self.classes, self.rotation, self.viscous, extra
-            ) / np.sqrt(1.0 + self.local_damping)
+                self.particles,
+                self.bonds,
+                self.classes,
+                self._rotation,
+                self.viscous,
+                extra,
+                particle_omega2=self._extra_omega2,
+            ) / np.sqrt(1.0 + self._local_damping)
         return self._stable
 
-    def set_time_step(self, dt: float) -> None:
-        """Set the step [s]; refuse one above the predicted stable limit."""
+    def set_time_step(self, dt: float, *, allow_unstable: bool = False) -> None:
+        """Set the step [s]; refuse one above the predicted stable limit.
+
+        ``allow_unstable=True`` accepts any finite positive step: only for experiments on the
+        stability limit itself (the run may diverge, or break bonds by the instability).
+        """
         limit = self.stable_time_step()
         if not (np.isfinite(dt) and dt > 0):
             raise ValueError(f"time_step must be a finite number > 0 [s], got {dt!r}")
+        if allow_unstable:
+            self._time_step = float(dt)
+            return
+        if np.isnan(limit):
+            raise UnstableTimeStep(self._why_no_default_step(limit), float(dt), limit)
         if dt > limit:
             raise UnstableTimeStep(
                 f"time_step {dt:.6g} s exceeds the predicted stable limit {limit:.6g} s "
                 f"(Gershgorin bound over translational and rotational stiffness); "
-                f"use at most {limit:.6g} s, e.g. the default {DEFAULT_SAFETY * limit:.6g} s"
+                f"use at most {limit:.6g} s, e.g. the default {DEFAULT_SAFETY * limit:.6g} s",
+                float(dt),
+                limit,
             )
-        self.time_step = float(dt)
+        self._time_step = float(dt)
 
-    # --- boundary conditions ------------------------------------------------------------------
-    def hold(self, index, dofs: str = "all", velocity=None, spin=None) -> None:
+    def set_extra_stiffness(self, omega2) -> None:
+        """Add a per-particle bound ``omega2`` [1/s^2] to the stable step.
+
+        ``omega2`` (array ``(n,)`` or a scalar, finite, >= 0) is added to the Gershgorin rows of
+        the free translational DOFs of each particle, so a caller can account for a stiffness
+        the lattice does not know (e.g. the undrained stiffness of the pore fluid, about
+        ``K_f / phi`` per cell over its mass). It replaces the previous extra stiffness, follows
+        the particles through `reorder` and `remove_particles`, and clears the cached limit. If
+        the current step exceeds the new limit, nothing changes and `UnstableTimeStep` is
+        raised naming both limits (lower the step with `set_time_step` first).
+        """
+        n = self.particles.n
+        arr = np.asarray(omega2, dtype=float)
+        if arr.ndim == 0:
+            arr = np.full(n, float(arr))
+        if arr.shape != (n,):
+            raise ValueError(
+                f"omega2 must be a scalar or an array of shape ({n},) [1/s^2], got shape "
+                f"{arr.shape}"
+            )
+        bad = ~(np.isfinite(arr) & (arr >= 0.0))
+        if bad.any():
+            k = int(np.flatnonzero(bad)[0])
+            raise ValueError(f"omega2 must be finite and >= 0 [1/s^2]; particle {k} has {arr[k]!r}")
+        before = self.stable_time_step()
+        old, old_stable = self._extra_omega2, self._stable
+        self._extra_omega2 = arr.copy() if np.any(arr > 0.0) else None
+        self._stable = None
+        limit = self.stable_time_step()
+        if self._time_step > limit:
+            self._extra_omega2, self._stable = old, old_stable
+            raise UnstableTimeStep(
+                f"time_step {self._time_step:.6g} s exceeds the stable limit {limit:.6g} s "
+                f"with the extra stiffness (the limit was {before:.6g} s before it); lower the "
+                f"step first, e.g. set_time_step({DEFAULT_SAFETY * limit:.6g})",
+                self._time_step,
+                limit,
+            )
+
+    def _why_no_default_step(self, limit: float) -> str:
+        p = self.particles
+        if np.isnan(limit):
+            for name in ("radius", "mass", "inertia"):
+                arr = getattr(p, name)
+                bad = ~(np.isfinite(arr) & (arr > 0))
+                if bad.any():
+                    k = int(np.flatnonzero(bad)[0])
+                    return (
+                        f"the predicted stable step is NaN: particle {k} has {name} "
+                        f"{arr[k]!r} (radius, mass and inertia must be finite and > 0)"
+                    )
+            return "the predicted stable step is NaN: a stiffness or mass is not finite"
+        return (
+            f"the predicted stable step is {limit!r}: no bond, contact or wall stiffness acts "
+            f"on a free degree of freedom (e.g. a lone particle without bonds and without a "
+            f"contact law), so there is no default; give time_step explicitly"
+        )
+
+    # --- boundary conditions and loads -------------------------------------------------------
+    def hold(self, index, dofs: str = "all", velocity=None, spin=None) -> float:
         """Hold DOFs of particles ``index`` at a velocity (fixed when it is zero).
 
         ``dofs`` is any combination of ``"x"``, ``"y"``, ``"r"`` or ``"all"``. ``velocity``
         [m/s] (shape (2,) or (k, 2)) and ``spin`` [rad/s] set the held velocity (default 0).
+        The held velocity is the leapfrog half-step velocity: a velocity set before the step
+        from t moves the particle over ``[t, t + dt]``.
+
+        Holding changes the stable limit. If the current step exceeds the new limit it is
+        lowered to ``DEFAULT_SAFETY`` times the limit with a `TimeStepLowered` warning (a step
+        below the limit is kept). Returns the time step in force [s].
         """
         bits = {"x": HOLD_X, "y": HOLD_Y, "r": HOLD_ROTATION}
         if dofs == "all":
             mask = HOLD_ALL
         else:
-            if not dofs or any(c not in bits for c in dofs):
+            if not isinstance(dofs, str) or not dofs or any(c not in bits for c in dofs):
                 raise ValueError(f"dofs must be 'all' or letters from 'xyr', got {dofs!r}")
             mask = np.uint8(sum(int(bits[c]) for c in set(dofs)))
-        index = np.asarray(index)
+        index = self._particle_index(index, "index")
+        v = np.zeros(2) if velocity is None else np.asarray(velocity, dtype=float)
+        if not np.all(np.isfinite(v)):
+            raise ValueError(f"velocity must be finite [m/s], got {velocity!r}")
+        if spin is not None and not np.all(np.isfinite(spin)):
+            raise ValueError(f"spin must be finite [rad/s], got {spin!r}")
         p = self.particles
         p.constraint[index] |= mask
-        v = np.zeros(2) if velocity is None else np.asarray(velocity, dtype=float)
         if mask & HOLD_X:
             p.velocity[index, 0] = v[..., 0]
         if mask & HOLD_Y:
             p.velocity[index, 1] = v[..., 1]
         if mask & HOLD_ROTATION:
             p.spin[index] = 0.0 if spin is None else spin
-        self._stable = None
-        self.set_time_step(min(self.time_step, DEFAULT_SAFETY * self.stable_time_step()))
+        return self._limit_changed("hold")
 
-    def release(self, index) -> None:
-        """Free all DOFs of particles ``index``."""
-        self.particles.constraint[np.asarray(index)] = 0
+    def release(self, index) -> float:
+        """Free all DOFs of particles ``index``.
+
+        Freeing DOFs lowers the stable limit; a step above it is lowered to
+        ``DEFAULT_SAFETY`` times the new limit with a `TimeStepLowered` warning. Returns the
+        time step in force [s].
+        """
+        self.particles.constraint[self._particle_index(index, "index")] = 0
+        return self._limit_changed("release")
+
+    def _limit_changed(self, what: str) -> float:
         self._stable = None
         limit = self.stable_time_step()
-        if self.time_step > limit:
-            self.time_step = DEFAULT_SAFETY * limit
+        if self._time_step > limit:
+            new = DEFAULT_SAFETY * limit
+            warnings.warn(
+                f"{what}() lowered the time step from {self._time_step:.6g} s to {new:.6g} s "
+                f"(the stable limit is now {limit:.6g} s)",
+                TimeStepLowered,
+                stacklevel=3,
+            )
+            self._time_step = new
+        return self._time_step
+
+    def set_external_force(self, force, torque=None) -> None:
+        """Set the external force [N] ``(n, 2)`` and torque [N m] ``(n,)`` on every particle.
+
+        The step integrates them with gravity and the interaction forces; they stay constant
+        until set again, and their work is booked as external work. ``torque=None`` leaves
+        the torque as it is (zero unless set). Leapfrog timing: a force set at time t (between
+        steps) acts first on ``v(t + dt/2)``, i.e. in the trapezoidal sense a step load starts
+        half a step before t (docs/design.md, motion and time step).
+        """
+        n = self.particles.n
+        f = np.asarray(force, dtype=float)
+        if f.shape != (n, 2):
+            raise ValueError(f"force must have shape ({n}, 2) [N], got shape {f.shape}")
+        _check_finite_rows("force", f)
+        if torque is not None:
+            t = np.asarray(torque, dtype=float)
+            if t.shape != (n,):
+                raise ValueError(f"torque must have shape ({n},) [N m], got shape {t.shape}")
+            _check_finite_rows("torque", t)
+            self.particles.external_torque[:] = t
+        self.particles.external_force[:] = f
+
+    def _particle_index(self, index, name: str) -> np.ndarray:
+        """Validated particle indices (integers in range, or a boolean mask of length n)."""
+        n = self.particles.n
+        idx = np.asarray(index)
+        if idx.dtype == bool:
+            if idx.shape != (n,):
+                raise ValueError(f"{name} as a mask must have shape ({n},), got {idx.shape}")
+            return np.flatnonzero(idx)
+        if idx.size == 0:
+            return idx.astype(np.int64).ravel()
+        if not np.issubdtype(idx.dtype, np.integer):
+            raise ValueError(f"{name} must hold integer particle indices, got dtype {idx.dtype}")
+        if idx.min() < 0 or idx.max() >= n:
+            bad = idx[(idx < 0) | (idx >= n)].ravel()[0]
+            raise ValueError(f"{name} {int(bad)} is out of range [0, {n - 1}]")
+        return idx
 
     # --- stepping -------------------------------------------------------------------------------
     def step(self, n_steps: int = 1) -> None:
@@ -308,7 +701,7 @@ class LatticeModel:
             raise ValueError(f"n_steps must be an integer >= 0, got {n_steps!r}")
         remaining = int(n_steps)
         while remaining > 0:
-            chunk = min(remaining, int(self.check_interval))
+            chunk = min(remaining, self._check_interval)
             chunk = min(chunk, self._steps_to_next_wall_event())
             done = self._advance(chunk) if chunk > 0 else 0
             remaining -= done
@@ -316,17 +709,69 @@ class LatticeModel:
             self.check()
 
     def _steps_to_next_wall_event(self) -> int:
-        times = [w.remove_at for w, a in zip(self.walls, self._wall_active, strict=True) if a]
+        active = self._walls.active
+        times = [w.remove_at for w, a in zip(self._walls_list, active, strict=True) if a]
         if not times or not np.isfinite(min(times)):
             return 1 << 62
-        return max(0, int(np.ceil((min(times) - self.time) / self.time_step - 1e-9)))
+        return max(0, int(np.ceil((min(times) - self.time) / self._time_step - 1e-9)))
 
     def _apply_wall_events(self) -> None:
-        for k, w in enumerate(self.walls):
-            if self._wall_active[k] and self.time >= w.remove_at - 1e-12 * self.time_step:
-                self._wall_active[k] = False
-                self._wall_fs[:, k] = 0.0
+        w = self._walls
+        for k, wall in enumerate(self._walls_list):
+            if w.active[k] and self.time >= wall.remove_at - 1e-12 * self._time_step:
+                w.active[k] = False
+                w.shear_force[:, k] = 0.0
+                w.rolling_moment[:, k] = 0.0
                 self._primed = False  # wall forces at this time must drop out
+
+    def _options(self, dt: float, parallel: bool) -> _kernels.StepOptions:
+        g = self._gravity
+        return _kernels.StepOptions(
+            dt=float(dt),
+            gravity_x=float(g[0]),
+            gravity_y=float(g[1]),
+            damping=float(self._local_damping),
+            rebuild_disp2=(0.4 * self._skin) ** 2,
+            rotation=self._rotation,
+            viscous=self.viscous,
+            track_energy=self._track_energy,
+            parallel=bool(parallel),
+            has_contacts=self._contact_law is not None,
+            has_walls=bool(self._walls_list),
+            initial_step=self.step_count == 0,
+        )
+
+    def _kinematics(self) -> _kernels.Kinematics:
+        p = self.particles
+        return _kernels.Kinematics(
+            p.position,
+            p.velocity,
+            p.angle,
+            p.spin,
+            p.radius,
+            p.mass,
+            p.inertia,
+            p.external_force,
+            p.external_torque,
+            p.constraint,
+        )
+
+    def _bond_arrays(self) -> _kernels.BondArrays:
+        b = self.bonds
+        offsets, entries = self._csr
+        return _kernels.BondArrays(
+            b.i,
+            b.j,
+            b.bond_class,
+            b.force,
+            b.moment,
+            b.state,
+            b.mode,
+            b.time_yield,
+            b.time_separation,
+            offsets,
+            entries,
+        )
 
     def prime(self) -> None:
         """Form the bond forces at the current time without an increment (dt = 0).
@@ -335,52 +780,43 @@ class LatticeModel:
         (``invalidate()``): yields a pre-stress beyond strength at once and sets the viscous
         forces from the current velocities.
         """
-        p = self.particles
         if self.step_count == 0:
             # velocities or holds set after construction count in the initial energy
             self._initial_energy = self._mechanical_energy_now()
         self._bond_pass(0.0)
-        if self.track_energy:
-            self._energy[4] += float(self._bond_blocks[:, 2].sum())
-        if self.contact_law is not None:
+        if self._track_energy:
+            self._ledger.broken[BOOKED] += float(self._scratch.bond_blocks[:, 2].sum())
+        if self._contact_law is not None:
             self._rebuild_contacts()
-        if self.walls:
-            _kernels.wall_pass(
-                0.0, p.position, p.velocity, p.spin, p.radius, self._wall_p0, self._wall_p1,
-                self._wall_v, self._wall_active, self._wall_fs, self._w_params, self.rotation,
-                self._wall_out, self._wall_energy, False, self._wall_near,
-            )  # fmt: skip
+        if self._walls_list:
+            opts = self._options(0.0, False)
+            _kernels.wall_pass(opts, self._kinematics(), self._walls, self._w_params)
         self._primed = True
 
     def _bond_pass(self, dt: float, parallel: bool = False) -> np.ndarray:
-        """One bond pass at the current time with increment ``dt`` [s]; returns ``_out``.
+        """One bond pass at the current time with increment ``dt`` [s]; returns the bond out.
 
         Updates the stored bond forces and states and writes the per-bond force and torques
-        (``Fx, Fy, torque_i, torque_j`` of the force on i) to ``self._out``.
+        (``Fx, Fy, torque_i, torque_j`` of the force on i) to the scratch ``bond_out``.
         """
-        p, b, c = self.particles, self.bonds, self.classes
-        _kernels.bond_pass(
-            self.time, dt, p.position, p.velocity, p.spin, p.radius, b.i, b.j, b.bond_class,
-            b.force, b.moment, b.state, b.mode, b.time_yield, b.time_separation, c.kn, c.ks,
-            c.kr, c.eta_n, c.eta_s, c.eta_r, c.tensile_force, c.cohesion_force, c.tan_phi,
-            c.alpha, self.rotation, self.viscous, self._out, self._bond_blocks, self._vis_prev,
-            self.track_energy and self.viscous, parallel,
-        )  # fmt: skip
-        return self._out
+        opts = self._options(dt, parallel)
+        bonds = self._bond_arrays()
+        _kernels.bond_pass(self.time, opts, self._kinematics(), bonds, self.classes, self._scratch)
+        return self._scratch.bond_out
 
     def _rebuild_contacts(self) -> None:
         """Rebuild the Verlet list (history kept) and form its forces at the current time."""
+        t0 = _time.perf_counter()
         p = self.particles
-        c = ContactState.build(p.position, p.radius, self.skin, self.bonds, self.contacts)
-        _kernels.contact_pass(
-            0.0, p.position, p.velocity, p.spin, p.radius, c.i, c.j, c.bond, self.bonds.state,
-            c.shear_force, c.rolling_moment, self._c_params, self.rotation, c.out,
-            c.energy_blocks, self._use_parallel(), self.track_energy,
-        )  # fmt: skip
+        c = ContactState.build(p.position, p.radius, self._skin, self.bonds, self.contacts)
+        opts = self._options(0.0, self._use_parallel())
+        kin = self._kinematics()
+        _kernels.contact_pass(opts, kin, c, self._bond_arrays(), self._c_params)
         self.contacts = c
-        self.contact_rebuilds = getattr(self, "contact_rebuilds", 0) + 1
-        if self.walls:
+        if self._walls_list:
             self._update_wall_near()
+        self._verlet_rebuilds += 1
+        self._verlet_seconds += _time.perf_counter() - t0
 
     def _update_wall_near(self) -> None:
         """Flag the disks that may touch a wall before the next Verlet-list build.
@@ -389,18 +825,16 @@ class LatticeModel:
         from every static wall cannot reach one. Without contacts (no rebuilds) or with a
         moving wall every disk is checked every step.
         """
-        p = self.particles
-        if self.contact_law is None or np.any(self._wall_v != 0.0):
-            self._wall_near[:] = 1
+        p, w = self.particles, self._walls
+        if self._contact_law is None or np.any(w.velocity != 0.0):
+            w.near[:] = 1
             return
-        _kernels.near_walls(
-            p.position, p.radius, float(self.skin), self._wall_p0, self._wall_p1,
-            self._wall_active, self._wall_near,
-        )  # fmt: skip
+        reach = self._skin
+        _kernels_setup.near_walls(p.position, p.radius, reach, w.start, w.end, w.active, w.near)
 
     def _use_parallel(self) -> bool:
         if self.parallel is None:
-            work = self.bonds.n + self.contacts.n + len(self.walls) * self.particles.n
+            work = self.bonds.n + self.contacts.n + len(self._walls_list) * self.particles.n
             return work >= _kernels.PARALLEL_MIN_BONDS
         return bool(self.parallel)
 
@@ -408,28 +842,24 @@ class LatticeModel:
         """Mark the bond forces stale after an outside change of positions or bond forces."""
         self._primed = False
 
-    def _advance(self, n: int) -> None:
+    def _advance(self, n: int) -> int:
         if not self._primed:
             self.prime()
-        p, b, c = self.particles, self.bonds, self.classes
-        offsets, entries = self._csr
-        k = self.contacts
-        has_contacts = self.contact_law is not None
+        opts = self._options(self._time_step, self._use_parallel())
         self.time, done, rebuild = _kernels.advance(
-            n, self.time, self.time_step, p.position, p.velocity, p.angle, p.spin, p.radius,
-            p.mass, p.inertia, p.applied_force, p.applied_torque, p.constraint,
-            float(self.gravity[0]), float(self.gravity[1]), float(self.local_damping),
-            offsets, entries, b.i, b.j, b.bond_class, b.force, b.moment, b.state, b.mode,
-            b.time_yield, b.time_separation, c.kn, c.ks, c.kr, c.eta_n, c.eta_s, c.eta_r,
-            c.tensile_force, c.cohesion_force, c.tan_phi, c.alpha, self.rotation, self.viscous,
-            self.track_energy, self._out, self._bond_blocks, self._particle_blocks, self._energy,
-            self._use_parallel(), has_contacts, k.i, k.j, k.bond, k.shear_force,
-            k.rolling_moment, self._c_params, k.out, k.offsets, k.entries, k.energy_blocks,
-            k.reference_position if has_contacts else p.position, (0.4 * self.skin) ** 2,
-            bool(self.walls), self._wall_p0, self._wall_p1, self._wall_v, self._wall_active,
-            self._wall_fs, self._w_params, self._wall_out, self._wall_energy, self._vis_prev,
-            self.step_count == 0, self._wall_near,
-        )  # fmt: skip
+            n,
+            self.time,
+            opts,
+            self._kinematics(),
+            self._bond_arrays(),
+            self.classes,
+            self.contacts,
+            self._c_params,
+            self._walls,
+            self._w_params,
+            self._scratch,
+            self._ledger,
+        )
         self.step_count += done
         if rebuild:
             self._rebuild_contacts()
@@ -445,92 +875,112 @@ class LatticeModel:
                 raise SimulationDiverged(
                     f"non-finite {name} at step {self.step_count} (t = {self.time:.6g} s), "
                     f"particle {idx}: {arr[idx]}",
-                    self.step_count, idx, name,
-                )  # fmt: skip
+                    self.step_count,
+                    idx,
+                    name,
+                )
         speed = np.sqrt(np.einsum("ij,ij->i", p.velocity, p.velocity))
-        ratio = speed * self.time_step / p.radius
+        ratio = speed * self._time_step / p.radius
         idx = int(np.argmax(ratio)) if p.n else 0
         if p.n and ratio[idx] > 0.5:
             raise SimulationDiverged(
                 f"runaway velocity at step {self.step_count} (t = {self.time:.6g} s), particle "
                 f"{idx}: |v| = {speed[idx]:.6g} m/s moves it {ratio[idx]:.3g} radii per step "
                 f"(limit 0.5); the step or the loading is unstable",
-                self.step_count, idx, "velocity",
-            )  # fmt: skip
+                self.step_count,
+                idx,
+                "velocity",
+            )
 
     # --- energy -----------------------------------------------------------------------------------
     def stored_energy(self) -> float:
         """Elastic energy in the bonds [J]."""
-        b, c = self.bonds, self.classes
-        return float(
-            _kernels.stored_energy(
-                self.particles.position,
-                b.i,
-                b.j,
-                b.bond_class,
-                b.force,
-                b.moment,
-                b.state,
-                c.kn,
-                c.ks,
-                c.kr,
-            )  # fmt: skip
-        )
+        position = self.particles.position
+        return float(_kernels.stored_energy(position, self._bond_arrays(), self.classes))
 
     def contact_stored_energy(self) -> float:
         """Elastic energy in the contacts and wall contacts [J]."""
-        p, k = self.particles, self.contacts
+        k = self.contacts
+        kin = self._kinematics()
         total = 0.0
-        if self.contact_law is not None and k.n:
-            total += _kernels.contact_stored_energy(
-                p.position, p.radius, k.i, k.j, k.bond, self.bonds.state, k.shear_force,
-                k.rolling_moment, self._c_params,
-            )  # fmt: skip
-        if self.walls:
-            total += _kernels.wall_stored_energy(
-                p.position, p.radius, self._wall_p0, self._wall_p1, self._wall_active,
-                self._wall_fs, self._w_params,
-            )  # fmt: skip
+        if self._contact_law is not None and k.n:
+            total += _kernels.contact_stored_energy(kin, k, self.bonds.state, self._c_params)
+        if self._walls_list:
+            total += _kernels.wall_stored_energy(kin, self._walls, self._w_params)
         return float(total)
 
-    def _mechanical_energy_now(self) -> float:
+    def _kinetic_energy_now(self, rows=None) -> float:
         p = self.particles
-        kin = 0.5 * float(np.sum(p.mass * np.einsum("ij,ij->i", p.velocity, p.velocity)))
-        if self.rotation:
-            kin += 0.5 * float(np.sum(p.inertia * p.spin**2))
-        return kin + self.stored_energy() + self.contact_stored_energy()
+        m, v, inertia, w = p.mass, p.velocity, p.inertia, p.spin
+        if rows is not None:
+            m, v, inertia, w = m[rows], v[rows], inertia[rows], w[rows]
+        kin = 0.5 * float(np.sum(m * np.einsum("ij,ij->i", v, v)))
+        if self._rotation:
+            kin += 0.5 * float(np.sum(inertia * w**2))
+        return kin
+
+    def _mechanical_energy_now(self) -> float:
+        return self._kinetic_energy_now() + self.stored_energy() + self.contact_stored_energy()
 
     def energy(self) -> EnergyReport:
         """Energy bookkeeping at the time of the last force evaluation (needs track_energy)."""
-        if not self.track_energy:
+        if not self._track_energy:
             raise RuntimeError("energy() needs LatticeModel(track_energy=True)")
-        e = self._energy
+        e = self._ledger
         if self.step_count == 0:
-            p = self.particles
-            kin = 0.5 * float(np.sum(p.mass * np.einsum("ij,ij->i", p.velocity, p.velocity)))
-            if self.rotation:
-                kin += 0.5 * float(np.sum(p.inertia * p.spin**2))
+            kin = self._kinetic_energy_now()
             t = self.time
-        else:
-            kin = float(e[5])
-            t = self.time - self.time_step
-        if self.step_count == 0:
             stored = self.stored_energy() + self.contact_stored_energy()
             contact = 0.0
+            # initial: the leapfrog energy 1/2 m v(-dt/2).v(+dt/2) + stored at the first step
+            initial = self._initial_energy
         else:
-            stored = float(e[6] + e[10] + e[11])
-            contact = float(e[7] + e[9])
-        # initial: the leapfrog energy 1/2 m v(-dt/2).v(+dt/2) + stored at the first step
-        initial = self._initial_energy if self.step_count == 0 else float(e[24])
+            kin = float(e.kinetic[BOOKED])
+            t = self.time - self._time_step
+            stored = float(e.bond_stored[BOOKED] + e.contact_stored[BOOKED] + e.wall_stored[BOOKED])
+            contact = float(e.contact[BOOKED] + e.wall_dissipation[BOOKED])
+            initial = float(e.initial[BOOKED])
         return EnergyReport(
-            time=t, kinetic=kin, stored=stored, external_work=float(e[0] + e[8]),
-            contact=float(contact),
-            removed=float(e[25]),
-            damping=float(e[1]), viscous=float(e[2]), slip=float(e[3]), broken=float(e[4]),
+            time=t,
+            kinetic=kin,
+            stored=stored,
+            external_work=float(e.external_work[BOOKED] + e.wall_work[BOOKED]),
+            contact=contact,
+            removed=float(e.removed[BOOKED]),
+            damping=float(e.damping[BOOKED]),
+            viscous=float(e.viscous[BOOKED]),
+            slip=float(e.slip[BOOKED]),
+            broken=float(e.broken[BOOKED]),
             initial=initial,
-        )  # fmt: skip
+        )
 
     # --- queries --------------------------------------------------------------------------------
+    @property
+    def counters(self) -> Counters:
+        """Steps, Verlet-list rebuilds and bond failures since construction (`Counters`)."""
+        bonds = _bond_counts(self.bonds) + self._removed_bond_counts
+        return Counters(
+            steps=int(self.step_count),
+            verlet_rebuilds=int(self._verlet_rebuilds),
+            verlet_rebuild_seconds=float(self._verlet_seconds),
+            bonds_yielded_tensile=int(bonds[0]),
+            bonds_yielded_shear=int(bonds[1]),
+            bonds_separated_tensile=int(bonds[2]),
+            bonds_separated_shear=int(bonds[3]),
+        )
+
+    def wall_forces(self) -> np.ndarray:
+        """Total force [N] ``(n_walls, 2)`` the particles exert on each wall.
+
+        At the last force evaluation (the end of the last step; zeros before the first step
+        and for a wall that has vanished). The force on the particles is its negative.
+        """
+        return self._walls.force_blocks.sum(axis=0)
+
+    def wall_segments(self) -> np.ndarray:
+        """Current end points [m] ``(n_walls, 2, 2)`` of the walls (moving walls move)."""
+        return np.stack([self._walls.start, self._walls.end], axis=1).copy()
+
     def bond_normal_shear(self) -> tuple[np.ndarray, np.ndarray]:
         """Stored elastic normal (tension > 0) and shear force of every bond [N]."""
         p, b = self.particles, self.bonds
@@ -540,102 +990,130 @@ class LatticeModel:
         fs = -b.force[:, 0] * n[:, 1] + b.force[:, 1] * n[:, 0]
         return fn, fs
 
+    def bond_geometry(self) -> BondGeometry:
+        """Length, opening and elastic stretch of every bond now (`BondGeometry`)."""
+        p, b = self.particles, self.bonds
+        length = np.linalg.norm(p.position[b.j] - p.position[b.i], axis=1)
+        opening = length - p.radius[b.i] - p.radius[b.j]
+        fn, _ = self.bond_normal_shear()
+        return BondGeometry(length, opening, fn / self.classes.kn[b.bond_class])
+
     def intact_fraction(self) -> float:
         """Fraction of bonds still intact."""
         return float(np.mean(self.bonds.state == INTACT)) if self.bonds.n else 1.0
 
+    # --- renumbering ------------------------------------------------------------------------------
     def remove_particles(self, index) -> np.ndarray:
         """Take particles out of the model (e.g. fragments that left through a trapdoor).
 
         Bonds and contacts touching them are dropped; everything else keeps its state and
-        history, in the same order. With ``track_energy`` their kinetic energy and the stored
-        energy of the dropped bonds and contacts are booked as ``removed``. ``self.order``
-        keeps mapping current indices to the original packing. Returns the kept indices.
+        history, in the same order (`particles.id` and `bonds.id` keep the identities). With
+        ``track_energy`` their kinetic energy and the stored energy of the dropped bonds and
+        contacts are booked as ``removed``. Returns the kept (old) indices: new particle k is
+        old particle ``keep[k]``.
         """
         p = self.particles
         mask = np.zeros(p.n, dtype=bool)
-        mask[np.asarray(index)] = True
+        mask[self._particle_index(index, "index")] = True
         keep = np.flatnonzero(~mask)
         if keep.size == p.n:
             return keep
-        new_of_old = np.full(p.n, -1, dtype=np.int64)
-        new_of_old[keep] = np.arange(keep.size)
         b = self.bonds
-        kb = ~(mask[b.i] | mask[b.j])
-        new_bond_of_old = np.cumsum(kb) - 1  # valid where kb
-        k = self.contacts
-        kc = ~(mask[k.i] | mask[k.j]) if k.n else np.zeros(0, dtype=bool)
-        if self.track_energy:
-            kin = 0.5 * np.sum(p.mass[mask] * np.einsum("ij,ij->i", p.velocity[mask],
-                                                          p.velocity[mask]))  # fmt: skip
-            if self.rotation:
-                kin += 0.5 * np.sum(p.inertia[mask] * p.spin[mask] ** 2)
+        self._removed_bond_counts += _bond_counts(b, mask[b.i] | mask[b.j])
+        if self._track_energy:
+            kin = self._kinetic_energy_now(mask)
             before = self.stored_energy() + self.contact_stored_energy()
-        self.particles = p.permuted(keep)
-        self.bonds = Bonds(
-            i=new_of_old[b.i[kb]].astype(np.int32), j=new_of_old[b.j[kb]].astype(np.int32),
-            bond_class=b.bond_class[kb], force=b.force[kb], moment=b.moment[kb],
-            state=b.state[kb], mode=b.mode[kb], time_yield=b.time_yield[kb],
-            time_separation=b.time_separation[kb],
-        )  # fmt: skip
-        if self._vis_prev.shape[0]:
-            self._vis_prev = self._vis_prev[kb].copy()
-        if k.n:
-            self.contacts = ContactState(
-                i=new_of_old[k.i[kc]].astype(np.int32), j=new_of_old[k.j[kc]].astype(np.int32),
-                bond=np.where(k.bond[kc] >= 0, new_bond_of_old[np.maximum(k.bond[kc], 0)], -1),
-                shear_force=k.shear_force[kc],
-                rolling_moment=k.rolling_moment[kc], out=k.out[kc], offsets=k.offsets,
-                entries=k.entries, reference_position=k.reference_position,
-                energy_blocks=k.energy_blocks,
-            )  # fmt: skip
-        else:
-            self.contacts = ContactState.empty(keep.size)
-        if self._wall_fs.shape[0]:
-            self._wall_fs = self._wall_fs[keep].copy()
-            self._wall_out = self._wall_out[keep].copy()
-            self._wall_near = self._wall_near[keep].copy()
-        if hasattr(self, "order"):
-            self.order = self.order[keep]
-        vis_prev = self._vis_prev
-        self._rebuild_topology()
-        self._vis_prev = vis_prev
-        if self.track_energy:
+        self._renumber(keep)
+        if self._track_energy:
             after = self.stored_energy() + self.contact_stored_energy()
-            self._energy[25] += kin + before - after
+            self._ledger.removed[BOOKED] += kin + before - after
         return keep
 
     def reorder(self) -> np.ndarray:
         """Put the particles back in Morton order of their current positions.
 
         Granular flows scatter neighbours in memory; re-sorting restores locality (docs/design.md,
-        architecture). Bonds, contact histories and wall histories follow their particles;
-        ``self.order`` keeps mapping current indices to the original packing. Returns the
-        permutation applied (new index k holds the particle that was at ``perm[k]``).
+        architecture). Bonds, contact and wall histories follow their particles (the same path
+        as `remove_particles`); ``particles.id`` keeps the identities. Returns the permutation
+        applied (new index k holds the particle that was at ``perm[k]``).
         """
         perm = morton_order(self.particles.position)
-        inverse = np.empty_like(perm)
-        inverse[perm] = np.arange(perm.size)
-        self.particles = self.particles.permuted(perm)
-        self.bonds = self.bonds.renumbered(inverse)
-        if self._wall_fs.shape[0]:
-            self._wall_fs = self._wall_fs[perm].copy()
-            self._wall_near = self._wall_near[perm].copy()
-        if self.contacts.n:
-            old = self.contacts
-            a, b = inverse[old.i], inverse[old.j]
-            lo, hi = np.minimum(a, b), np.maximum(a, b)
-            key = np.lexsort((hi, lo))
-            # swapping i and j flips the sign of the shear force and rolling moment
-            sign = np.where(a > b, -1.0, 1.0)[key]
-            self.contacts = ContactState(
-                i=lo[key].astype(np.int32), j=hi[key].astype(np.int32), bond=old.bond[key],
-                shear_force=old.shear_force[key] * sign,
-                rolling_moment=old.rolling_moment[key] * sign,
-                out=old.out, offsets=old.offsets, entries=old.entries,
-                reference_position=old.reference_position, energy_blocks=old.energy_blocks,
-            )  # fmt: skip
-        if hasattr(self, "order"):
-            self.order = self.order[perm]
-        self._rebuild_topology()
+        self._renumber(perm)
         return perm
+
+    def _renumber(self, old_of_new: np.ndarray) -> None:
+        """Renumber the particles: new particle k is old ``old_of_new[k]``.
+
+        ``old_of_new`` is a subset (removal) or a permutation (reorder); every per-particle,
+        per-bond, per-contact and per-wall-contact array follows.
+        """
+        n_old = self.particles.n
+        new_of_old = np.full(n_old, -1, dtype=np.int64)
+        new_of_old[old_of_new] = np.arange(old_of_new.size)
+        order, swapped = self.bonds.renumbering(new_of_old)
+        new_bond_of_old = np.full(self.bonds.n, -1, dtype=np.int64)
+        new_bond_of_old[order] = np.arange(order.size)
+        vis_prev = self._scratch.vis_prev
+        if vis_prev.shape[0]:
+            vis_prev = vis_prev[order].copy()
+            vis_prev[swapped] *= -1.0  # the viscous force and moment act on i
+        self.particles = self.particles.permuted(old_of_new)
+        self.bonds = self.bonds.taken(order, swapped, new_of_old)
+        if self.contacts.n:
+            self.contacts = self.contacts.renumbered(new_of_old, new_bond_of_old)
+        else:
+            self.contacts = ContactState.empty(old_of_new.size)
+        w = self._walls
+        if w.shear_force.shape[0]:
+            self._walls = w._replace(
+                shear_force=w.shear_force[old_of_new].copy(),
+                rolling_moment=w.rolling_moment[old_of_new].copy(),
+                out=w.out[old_of_new].copy(),
+                near=w.near[old_of_new].copy(),
+            )
+        if self._extra_omega2 is not None:
+            self._extra_omega2 = self._extra_omega2[old_of_new].copy()
+        self._rebuild_topology(vis_prev)
+
+
+def _new_walls(walls, n: int, time: float) -> _kernels.WallArrays:
+    nw = len(walls)
+    npb = max(1, -(-n // _kernels.BLOCK))
+    return _kernels.WallArrays(
+        start=np.array([w.start for w in walls], dtype=float).reshape(nw, 2),
+        end=np.array([w.end for w in walls], dtype=float).reshape(nw, 2),
+        velocity=np.array([w.velocity for w in walls], dtype=float).reshape(nw, 2),
+        active=np.array([w.remove_at > time for w in walls], dtype=bool),
+        shear_force=np.zeros((n if nw else 0, nw)),
+        rolling_moment=np.zeros((n if nw else 0, nw)),
+        out=np.zeros((n if nw else 1, 3)),
+        near=np.ones(n if nw else 1, dtype=np.uint8),
+        energy_blocks=np.zeros((npb, 2)),
+        force_blocks=np.zeros((npb, nw, 2)),
+    )
+
+
+def _checked_damping(value) -> float:
+    if not (np.isfinite(value) and 0.0 <= value < 1.0):
+        raise ValueError(f"local_damping must be in [0, 1), got {value!r}")
+    return float(value)
+
+
+def _checked_interval(value) -> int:
+    if int(value) != value or int(value) < 1:
+        raise ValueError(f"check_interval must be an integer >= 1, got {value!r}")
+    return int(value)
+
+
+def _checked_gravity(value) -> tuple[float, float]:
+    g = np.asarray(value, dtype=float)
+    if g.shape != (2,) or not np.all(np.isfinite(g)):
+        raise ValueError(f"gravity must be two finite numbers [m/s^2], got {value!r}")
+    return (float(g[0]), float(g[1]))
+
+
+def _check_finite_rows(name: str, arr: np.ndarray) -> None:
+    bad = ~np.isfinite(arr)
+    if bad.any():
+        k = int(np.flatnonzero(bad.reshape(arr.shape[0], -1).any(axis=1))[0])
+        raise ValueError(f"{name} must be finite; particle {k} has {arr[k]}")

@@ -9,7 +9,8 @@ positive. Units SI: [m], [m/s], [rad], [rad/s], [kg], [kg m^2], [N], [N m].
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 
@@ -53,12 +54,18 @@ class Particles:
         Masses ``rho_s pi r^2 t`` [kg].
     inertia : ndarray (n,)
         Moments of inertia ``m D^2 / 8`` [kg m^2].
-    applied_force : ndarray (n, 2)
-        External force besides gravity (loads, fluid tractions) [N].
-    applied_torque : ndarray (n,)
-        External torque [N m].
+    external_force : ndarray (n, 2)
+        External force besides gravity (loads, fluid tractions) [N]; set it with
+        `LatticeModel.set_external_force`.
+    external_torque : ndarray (n,)
+        External torque [N m], counter-clockwise positive.
     constraint : ndarray (n,) uint8
         Bit mask of held degrees of freedom (``HOLD_X | HOLD_Y | HOLD_ROTATION``).
+    id : ndarray (n,) int64
+        Permanent identity of each particle: its index in the packing it was built from
+        (default ``0 .. n-1``). Reordering (`LatticeModel.reorder`, the Morton order of
+        `LatticeModel.from_packing`) and removal (`LatticeModel.remove_particles`) change the
+        index of a particle, never its ``id``.
     """
 
     position: np.ndarray
@@ -68,9 +75,14 @@ class Particles:
     radius: np.ndarray
     mass: np.ndarray
     inertia: np.ndarray
-    applied_force: np.ndarray
-    applied_torque: np.ndarray
+    external_force: np.ndarray
+    external_torque: np.ndarray
     constraint: np.ndarray
+    id: np.ndarray | None = None
+
+    def __post_init__(self):
+        if self.id is None:
+            self.id = np.arange(self.position.shape[0], dtype=np.int64)
 
     @property
     def n(self) -> int:
@@ -79,7 +91,7 @@ class Particles:
 
     @classmethod
     def from_packing(cls, packing: Packing, density: float, thickness: float) -> Particles:
-        """Particles at rest from a packing.
+        """Particles at rest from a packing, in the packing's order (``id = 0 .. n-1``).
 
         Parameters
         ----------
@@ -102,13 +114,14 @@ class Particles:
             radius=r,
             mass=mass,
             inertia=mass * (2.0 * r) ** 2 / 8.0,
-            applied_force=np.zeros((n, 2)),
-            applied_torque=np.zeros(n),
+            external_force=np.zeros((n, 2)),
+            external_torque=np.zeros(n),
             constraint=np.zeros(n, dtype=np.uint8),
+            id=np.arange(n, dtype=np.int64),
         )
 
     def permuted(self, order: np.ndarray) -> Particles:
-        """Return a copy with particles reordered so that new particle k is old ``order[k]``."""
+        """Copy with new particle k the old particle ``order[k]`` (a permutation or a subset)."""
         return Particles(**{name: getattr(self, name)[order].copy() for name in _PARTICLE_FIELDS})
 
     def copy(self) -> Particles:
@@ -124,9 +137,10 @@ _PARTICLE_FIELDS = (
     "radius",
     "mass",
     "inertia",
-    "applied_force",
-    "applied_torque",
+    "external_force",
+    "external_torque",
     "constraint",
+    "id",
 )
 
 
@@ -233,9 +247,30 @@ class BondClass:
         )
 
 
-@dataclass(frozen=True)
-class BondClassTable:
-    """Bond classes packed as arrays for the kernels, shape ``(n_classes,)`` each."""
+# Kernel field of the class table -> (BondClass attribute, conversion). A new bond law adds
+# its parameters to `BondClass`, here and to `BondClassTable`, and reads them in
+# `_kernels.bond_law` as ``table.<field>[k]``.
+_TABLE_FROM_CLASS = {
+    "kn": ("normal_stiffness", float),
+    "ks": ("shear_stiffness", float),
+    "kr": ("rotational_stiffness", float),
+    "eta_n": ("normal_viscosity", float),
+    "eta_s": ("shear_viscosity", float),
+    "eta_r": ("rotational_viscosity", float),
+    "tensile_force": ("tensile_force", float),
+    "cohesion_force": ("cohesion_force", float),
+    "tan_phi": ("friction_angle", lambda deg: np.tan(np.radians(deg))),
+    "alpha": ("moment_factor", float),
+}
+
+
+class BondClassTable(NamedTuple):
+    """Bond classes packed as arrays for the kernels, shape ``(n_classes,)`` each.
+
+    ``kn, ks, kr`` [N/m], ``eta_n, eta_s, eta_r`` [N s/m], ``tensile_force, cohesion_force``
+    [N], ``tan_phi`` (tangent of the friction angle) [-], ``alpha`` (moment factor) [-]. A
+    named tuple of arrays: the kernels receive it as it is.
+    """
 
     kn: np.ndarray
     ks: np.ndarray
@@ -254,21 +289,14 @@ class BondClassTable:
         classes = list(classes)
         if not 1 <= len(classes) <= 256:
             raise ValueError(f"need 1 to 256 bond classes, got {len(classes)}")
-
-        def arr(attr, f=lambda v: v):
-            return np.array([f(getattr(c, attr)) for c in classes], dtype=np.float64)
-
+        for k, c in enumerate(classes):
+            if not isinstance(c, BondClass):
+                raise TypeError(f"bond class {k} must be a solid.BondClass, got {type(c).__name__}")
         return cls(
-            kn=arr("normal_stiffness"),
-            ks=arr("shear_stiffness"),
-            kr=arr("rotational_stiffness"),
-            eta_n=arr("normal_viscosity"),
-            eta_s=arr("shear_viscosity"),
-            eta_r=arr("rotational_viscosity"),
-            tensile_force=arr("tensile_force"),
-            cohesion_force=arr("cohesion_force"),
-            tan_phi=arr("friction_angle", lambda v: np.tan(np.radians(v))),
-            alpha=arr("moment_factor"),
+            **{
+                name: np.array([convert(getattr(c, attr)) for c in classes], dtype=np.float64)
+                for name, (attr, convert) in _TABLE_FROM_CLASS.items()
+            }
         )
 
     @property
@@ -302,6 +330,9 @@ class Bonds:
         ``MODE_TENSILE`` or ``MODE_SHEAR`` once yielded, ``MODE_NONE`` before.
     time_yield, time_separation : ndarray (n_bonds,)
         Time of each state change [s], NaN until it happens.
+    id : ndarray (n_bonds,) int64
+        Permanent identity of each bond: the row of the pair list it was made from
+        (`Bonds.from_pairs`; default ``0 .. n_bonds-1``). It survives re-sorting and removal.
     """
 
     i: np.ndarray
@@ -313,7 +344,11 @@ class Bonds:
     mode: np.ndarray
     time_yield: np.ndarray
     time_separation: np.ndarray
-    _csr: tuple | None = field(default=None, repr=False, compare=False)
+    id: np.ndarray | None = None
+
+    def __post_init__(self):
+        if self.id is None:
+            self.id = np.arange(self.i.shape[0], dtype=np.int64)
 
     @property
     def n(self) -> int:
@@ -322,14 +357,18 @@ class Bonds:
 
     @classmethod
     def from_pairs(cls, pairs: np.ndarray, bond_class=0) -> Bonds:
-        """Unstressed intact bonds for the given pairs.
+        """Unstressed intact bonds for the given pairs, re-sorted by ``(min, max)`` of each pair.
+
+        The bonds are reordered: bond k joins ``i < j`` and the bonds are sorted by ``(i, j)``
+        (the order the kernels and the contact search rely on). ``bonds.id[k]`` is the row of
+        ``pairs`` that bond k came from, so ``pairs[bonds.id]`` lists the pairs in bond order.
 
         Parameters
         ----------
         pairs : ndarray (n_bonds, 2)
             Particle index pairs (any order within a pair; duplicates refused).
         bond_class : int or ndarray (n_bonds,)
-            Class index of each bond.
+            Class index of each bond (in the order of ``pairs``).
         """
         pairs = np.asarray(pairs, dtype=np.int64).reshape(-1, 2)
         if np.any(pairs[:, 0] == pairs[:, 1]):
@@ -355,24 +394,45 @@ class Bonds:
             mode=np.zeros(nb, dtype=np.int8),
             time_yield=np.full(nb, np.nan),
             time_separation=np.full(nb, np.nan),
+            id=order.astype(np.int64),
         )
 
-    def renumbered(self, new_index_of_old: np.ndarray) -> Bonds:
-        """Bonds with particle indices mapped through ``new_index_of_old``, re-sorted."""
+    def renumbering(self, new_index_of_old: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The bond map of a particle renumbering, ``(order, swapped)``.
+
+        ``new_index_of_old[p]`` is the new index of old particle p, or -1 for a removed one.
+        Bonds with a removed end are dropped; new bond k is old bond ``order[k]``, sorted by
+        the new ``(i, j)``; ``swapped[k]`` marks the bonds whose ends change places.
+        """
+        new_index_of_old = np.asarray(new_index_of_old)
         a = new_index_of_old[self.i]
         b = new_index_of_old[self.j]
+        kept = np.flatnonzero((a >= 0) & (b >= 0))
+        a, b = a[kept], b[kept]
         swap = a > b
-        lo, hi = np.where(swap, b, a), np.where(swap, a, b)
-        order = np.lexsort((hi, lo))
+        order = np.lexsort((np.where(swap, a, b), np.where(swap, b, a)))
+        return kept[order], swap[order]
+
+    def renumbered(self, new_index_of_old: np.ndarray) -> Bonds:
+        """Bonds with particle indices mapped through ``new_index_of_old``, re-sorted.
+
+        See `renumbering`; a swap of ends flips the stored force and moment (they act on i).
+        """
+        order, swapped = self.renumbering(new_index_of_old)
+        return self.taken(order, swapped, new_index_of_old)
+
+    def taken(self, order: np.ndarray, swapped: np.ndarray, new_index_of_old: np.ndarray) -> Bonds:
+        """Bonds ``order`` with ends mapped through ``new_index_of_old`` (see `renumbering`)."""
+        a = np.asarray(new_index_of_old)[self.i[order]]
+        b = np.asarray(new_index_of_old)[self.j[order]]
         force = self.force[order].copy()
         moment = self.moment[order].copy()
-        sw = swap[order]
         # Swapping i and j flips the force (it is the force on the new i) and the moment.
-        force[sw] *= -1.0
-        moment[sw] *= -1.0
+        force[swapped] *= -1.0
+        moment[swapped] *= -1.0
         return Bonds(
-            i=lo[order].astype(np.int32),
-            j=hi[order].astype(np.int32),
+            i=np.where(swapped, b, a).astype(np.int32),
+            j=np.where(swapped, a, b).astype(np.int32),
             bond_class=self.bond_class[order].copy(),
             force=force,
             moment=moment,
@@ -380,26 +440,26 @@ class Bonds:
             mode=self.mode[order].copy(),
             time_yield=self.time_yield[order].copy(),
             time_separation=self.time_separation[order].copy(),
+            id=self.id[order].copy(),
         )
 
     def copy(self) -> Bonds:
         """Deep copy."""
-        return Bonds(
-            **{
-                k: getattr(self, k).copy()
-                for k in (
-                    "i",
-                    "j",
-                    "bond_class",
-                    "force",
-                    "moment",
-                    "state",
-                    "mode",
-                    "time_yield",
-                    "time_separation",
-                )
-            }
-        )
+        return Bonds(**{k: getattr(self, k).copy() for k in _BOND_FIELDS})
+
+
+_BOND_FIELDS = (
+    "i",
+    "j",
+    "bond_class",
+    "force",
+    "moment",
+    "state",
+    "mode",
+    "time_yield",
+    "time_separation",
+    "id",
+)
 
 
 def _check_positive(name, v):

@@ -36,12 +36,17 @@ def stable_time_step(
     rotation: bool = True,
     viscous: bool = True,
     extra_stiffness: float = 0.0,
+    particle_omega2: np.ndarray | None = None,
 ) -> float:
     """Predicted stable step [s] from the Gershgorin bound (not yet scaled by a safety factor).
 
-    ``extra_stiffness`` [1/s^2] adds to the bound (e.g. contact springs, added by callers).
+    ``extra_stiffness`` [1/s^2] adds to the bound (e.g. contact springs, added by callers);
+    ``particle_omega2`` (n,) [1/s^2] adds to the rows of each particle's free translational
+    DOFs before the maximum is taken (`solid.linear.gershgorin_bound`).
     """
-    omega2 = gershgorin_bound(particles, bonds, table.kn, table.ks, table.kr, rotation)
+    omega2 = gershgorin_bound(
+        particles, bonds, table.kn, table.ks, table.kr, rotation, extra=particle_omega2
+    )
     omega2 += extra_stiffness
     rate = 0.0
     if viscous and table.viscous:

@@ -604,7 +604,7 @@ def run_case(
     res.snapshots = snapshots
     res.outside_before_open = outside_before_open
     res.steps = model.step_count
-    res.contact_rebuilds = getattr(model, "contact_rebuilds", 0)
+    res.contact_rebuilds = model.counters.verlet_rebuilds
     res.wall_s = _time.perf_counter() - t_wall
     res.settled_kinetic = settled_ke
     res.n_removals = n_removals
