@@ -4,17 +4,18 @@ A patch test imposes a homogeneous strain ``eps`` on the boundary particles of a
 packing, ``u = eps x`` with the boundary rotations held at ``theta = 0`` (the rotation of a
 symmetric ``eps`` is zero), and solves for the interior statically, in one of two ways:
 
-* **direct**: the linearised lattice (`solid.assemble_stiffness`, DOFs ``u_x, u_y, theta``)
-  with the boundary DOFs prescribed; the interior DOFs (all three free) come from
-  ``K_ff u_f = -K_fb u_b`` with `scipy.sparse.linalg.spsolve`. Bond forces follow from the
-  linearised bond law (`linear_bond_forces`).
+* **direct**: `solid.static_solve`, the linearised lattice (`solid.assemble_stiffness`, DOFs
+  ``u_x, u_y, theta``) with the boundary DOFs prescribed; the interior DOFs (all three free)
+  come from ``K_ff u_f = -K_fb u_b`` (`scipy.sparse.linalg.spsolve`). Bond forces follow from
+  the linearised bond law (`solid.linear_bond_forces`).
 * **dr** (dynamic relaxation): the real time-stepping kernel (`solid.LatticeModel` with local
   non-viscous damping). The boundary particles are held at velocity ``eps x / T`` during a ramp
   of ``T = ramp_steps dt``, then at zero velocity, and the model steps until the largest
   out-of-balance force (or torque / radius) of a free particle is below a tolerance relative to
   the RMS bond force (`out_of_balance`).
 
-Homogenised stress (per-particle cell average = Love-Weber formula over a particle set ``P``)::
+Homogenised stress (`solid.homogenised_stress`: per-particle cell average = Love-Weber formula
+over a particle set ``P``)::
 
     sigma = 1/(A_P t) sum_{p in P} sum_{bonds c of p} (x_c - x_p) (x) f_c
           = 1/(A_P t) sum_bonds (a_i [i in P] + a_j [j in P]) n (x) F
@@ -36,8 +37,6 @@ import time
 from dataclasses import dataclass, field
 
 import numpy as np
-import scipy.sparse as sp
-import scipy.sparse.linalg as spla
 
 from particle_lattice import geometry, solid
 
@@ -132,79 +131,7 @@ def coordination(n_particles: int, bond_i: np.ndarray, bond_j: np.ndarray) -> np
     return np.bincount(bond_i, minlength=n_particles) + np.bincount(bond_j, minlength=n_particles)
 
 
-# --- linear bond law and homogenisation ---------------------------------------------------------
-
-
-def _bond_geometry(position, radius, bond_i, bond_j):
-    dx = position[bond_j] - position[bond_i]
-    d = np.linalg.norm(dx, axis=1)
-    n = dx / d[:, None]
-    s = np.column_stack([-n[:, 1], n[:, 0]])
-    ai = d * radius[bond_i] / (radius[bond_i] + radius[bond_j])
-    return d, n, s, ai, d - ai
-
-
-def linear_bond_forces(position, radius, bond_i, bond_j, kn, ks, kr, u):
-    """Bond force of j on i [N] and moment on i [N m] of the linearised bond law.
-
-    ``delta = u_j - u_i - (a_i theta_i + a_j theta_j) s``; ``F = Kn (delta.n) n + Ks (delta.s) s``
-    (tension positive), ``M = d^2 Kr (theta_j - theta_i)`` (docs/design.md, bonds, linearised).
-
-    Parameters
-    ----------
-    position : ndarray (n, 2)
-        Reference centres [m].
-    radius : ndarray (n,)
-        Radii [m].
-    bond_i, bond_j : ndarray (nb,)
-        Bonded pairs.
-    kn, ks, kr : float or ndarray (nb,)
-        Bond stiffnesses [N/m].
-    u : ndarray (n, 3)
-        Displacements [m] and rotations [rad].
-
-    Returns
-    -------
-    (ndarray (nb, 2), ndarray (nb,))
-    """
-    d, n, s, ai, aj = _bond_geometry(position, radius, bond_i, bond_j)
-    lever = ai * u[bond_i, 2] + aj * u[bond_j, 2]
-    delta = u[bond_j, :2] - u[bond_i, :2] - lever[:, None] * s
-    dn = np.einsum("ij,ij->i", delta, n)
-    ds = np.einsum("ij,ij->i", delta, s)
-    force = (kn * dn)[:, None] * n + (ks * ds)[:, None] * s
-    moment = d * d * kr * (u[bond_j, 2] - u[bond_i, 2])
-    return force, moment
-
-
-def homogenised_stress(position, radius, bond_i, bond_j, force, region, area, thickness):
-    """Cell-averaged stress of the particle set ``region`` [Pa] (module docstring formula).
-
-    Parameters
-    ----------
-    position : ndarray (n, 2)
-        Reference centres [m] (branch vectors).
-    radius : ndarray (n,)
-        Radii [m] (lever arms to the contact point).
-    bond_i, bond_j : ndarray (nb,)
-        Bonded pairs.
-    force : ndarray (nb, 2)
-        Force of j on i [N] (tension positive).
-    region : ndarray (n,) bool
-        Particles whose cells are averaged.
-    area : float
-        Total cell area of ``region`` [m^2].
-    thickness : float
-        Sheet thickness [m].
-
-    Returns
-    -------
-    ndarray (2, 2)
-        ``sigma[a, b]`` [Pa], tension positive.
-    """
-    _, n, _, ai, aj = _bond_geometry(position, radius, bond_i, bond_j)
-    weight = ai * region[bond_i] + aj * region[bond_j]
-    return np.einsum("b,bi,bj->ij", weight, n, force) / (area * thickness)
+# --- homogenisation -----------------------------------------------------------------------------
 
 
 def affine_error(u, position, radius, eps, interior) -> float:
@@ -223,26 +150,14 @@ def affine_error(u, position, radius, eps, interior) -> float:
 # --- method (a): direct sparse solve ------------------------------------------------------------
 
 
-@dataclass
-class LinearSystem:
-    """Particles, bonds and class table of a packing, with its stiffness matrix."""
-
-    particles: solid.Particles
-    bonds: solid.Bonds
-    classes: solid.BondClassTable
-    stiffness: sp.csr_matrix
-
-    @classmethod
-    def from_packing(cls, packing, bc, density, thickness, gap_tolerance):
-        """Bond the packing (`geometry.find_bonds`) and assemble ``K`` (rotation on)."""
-        particles = solid.Particles.from_packing(packing, density, thickness)
-        bonds = solid.Bonds.from_pairs(geometry.find_bonds(packing, gap_tolerance))
-        classes = solid.BondClassTable.from_classes([bc])
-        k = solid.assemble_stiffness(particles, bonds, classes, rotation=True)
-        return cls(particles, bonds, classes, k.tocsr())
+def linear_model(packing, bc, density, thickness, gap_tolerance) -> solid.LatticeModel:
+    """Bond the packing (`geometry.find_bonds`) in its own order (no Morton reorder)."""
+    return solid.LatticeModel.from_packing(
+        packing, bc, density, thickness, gap_tolerance=gap_tolerance, reorder=False
+    )
 
 
-def direct_solve(system: LinearSystem, boundary: np.ndarray, eps: np.ndarray):
+def direct_solve(model: solid.LatticeModel, boundary: np.ndarray, eps: np.ndarray):
     """Static linear solution with ``u = eps x``, ``theta = 0`` prescribed on ``boundary``.
 
     Returns
@@ -254,26 +169,12 @@ def direct_solve(system: LinearSystem, boundary: np.ndarray, eps: np.ndarray):
     residual : float
         ``max |K u|`` over the free DOFs relative to ``max |K_fb u_b|`` [-].
     """
-    p, b, c = system.particles, system.bonds, system.classes
-    n = p.n
-    u = np.zeros((n, 3))
-    u[boundary, :2] = p.position[boundary] @ eps.T
-    prescribed = np.zeros((n, 3), dtype=bool)
-    prescribed[boundary] = True
-    prescribed = prescribed.ravel()
-    free = np.flatnonzero(~prescribed)
-    fixed = np.flatnonzero(prescribed)
-    k = system.stiffness
-    rhs = -(k[free][:, fixed] @ u.ravel()[fixed])
-    flat = u.ravel()
-    flat[free] = spla.spsolve(k[free][:, free].tocsc(), rhs)
-    u = flat.reshape(n, 3)
-    residual = float(np.abs((k @ flat)[free]).max() / np.abs(rhs).max())
-    cls = b.bond_class
-    force, _ = linear_bond_forces(
-        p.position, p.radius, b.i, b.j, c.kn[cls], c.ks[cls], c.kr[cls], u
-    )
-    return u, force, residual
+    p = model.particles
+    held = np.full((p.n, 3), np.nan)
+    held[boundary, :2] = p.position[boundary] @ eps.T
+    held[boundary, 2] = 0.0
+    sol = solid.static_solve(model, held)
+    return sol.displacement, sol.force, sol.residual
 
 
 # --- method (b): dynamic relaxation with the stepping kernel ------------------------------------
@@ -286,7 +187,7 @@ def out_of_balance(model: solid.LatticeModel, free: np.ndarray) -> float:
     bond forces and moments (the DR models have no viscosity, gravity or applied loads).
     """
     p, b = model.particles, model.bonds
-    d, n, s, ai, aj = _bond_geometry(p.position, p.radius, b.i, b.j)
+    d, n, s, ai, aj = solid.linear.bond_frames(p.position, p.radius, b.i, b.j)
     fs = np.einsum("ij,ij->i", b.force, s)
     net = np.zeros((p.n, 2))
     np.add.at(net, b.i, b.force)
@@ -417,19 +318,15 @@ def _regular_direct(case, lattice, loading, cfg, micro, bc, full, moduli, common
     t0 = time.perf_counter()
     n = cfg["direct"]
     pk = centred_lattice(lattice, n)
-    system = LinearSystem.from_packing(pk, bc, micro.particle_density, THICKNESS, 1e-6)
+    system = linear_model(pk, bc, micro.particle_density, THICKNESS, 1e-6)
     p, b = system.particles, system.bonds
     coord = coordination(p.n, b.i, b.j)
     boundary = np.flatnonzero(coord < full)
     interior = np.flatnonzero(coord == full)
     eps = strain_tensor(loading, DIRECT_STRAIN)
     u, force, residual = direct_solve(system, boundary, eps)
-    region = np.zeros(p.n, dtype=bool)
-    region[interior] = True
-    sigma = homogenised_stress(
-        p.position, p.radius, b.i, b.j, force, region, interior.size * moduli.cell_area,
-        THICKNESS,
-    )  # fmt: skip
+    area = interior.size * moduli.cell_area
+    sigma = solid.homogenised_stress(system, interior, area, THICKNESS, force=force)
     reference = closed_form_stress(moduli, eps)
     wall = time.perf_counter() - t0
     params = dict(
@@ -489,13 +386,11 @@ def _regular_dr(case, lattice, loading, cfg, micro, bc, full, moduli, common):
         pk, micro, bc, eps, boundary_of, cfg["ramp"], cfg["max_steps"]
     )
     p, b = model.particles, model.bonds
-    region = np.zeros(p.n, dtype=bool)
-    region[free] = True
     area = free.size * moduli.cell_area
     reference = closed_form_stress(moduli, eps)
 
     def stress(f):
-        return homogenised_stress(x0, p.radius, b.i, b.j, f, region, area, THICKNESS)
+        return solid.homogenised_stress(model, free, area, THICKNESS, force=f, position=x0)
 
     sigma = stress(force)
     one_sided_stress = relative_stress_error(stress(runs[0].force), reference)

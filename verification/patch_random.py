@@ -47,11 +47,10 @@ from ._patch import (
     LOADINGS,
     RADIUS,
     THICKNESS,
-    LinearSystem,
     bond_class,
     coordination,
     direct_solve,
-    homogenised_stress,
+    linear_model,
     micro_parameters,
     print_records,
     strain_tensor,
@@ -122,7 +121,7 @@ def measure_sample(side_diameters: int, seed: int, micro, bc) -> dict:
     removed = int(packing.n - keep.sum())
     packing = packing.subset(keep)
     held = held[keep]
-    system = LinearSystem.from_packing(
+    system = linear_model(
         packing, bc, micro.particle_density, THICKNESS, geometry.RECOMMENDED_BOND_GAP
     )
     p, b = system.particles, system.bonds
@@ -140,8 +139,7 @@ def measure_sample(side_diameters: int, seed: int, micro, bc) -> dict:
         if residual > 1e-8:
             raise RuntimeError(f"direct solve residual {residual:.3e} (seed {seed}, {loading})")
         sigma[loading] = (
-            homogenised_stress(p.position, p.radius, b.i, b.j, force, region, area, THICKNESS)
-            / DIRECT_STRAIN
+            solid.homogenised_stress(system, region, area, THICKNESS, force=force) / DIRECT_STRAIN
         )
     c11 = sigma["uniaxial"][0, 0]
     c21 = sigma["uniaxial"][1, 1]

@@ -50,6 +50,7 @@ from .state import (
     Bonds,
     Particles,
 )
+from .statics import StaticSolution, homogenised_stress, static_solve
 from .timestep import critical_time_step, stable_time_step
 
 __all__ = [
@@ -78,6 +79,7 @@ __all__ = [
     "MicroParameters",
     "Particles",
     "SimulationDiverged",
+    "StaticSolution",
     "TimeStepLowered",
     "UnstableTimeStep",
     "Wall",
@@ -85,11 +87,13 @@ __all__ = [
     "assemble_stiffness",
     "bond_blocks",
     "critical_time_step",
+    "homogenised_stress",
     "linear_bond_forces",
     "mass_vector",
     "square_lattice_moduli",
     "square_micro_parameters",
     "stable_time_step",
+    "static_solve",
     "triangular_dispersion",
     "triangular_lattice_moduli",
     "triangular_micro_parameters",
