@@ -260,6 +260,14 @@ class LatticeModel:
             raise TypeError(f"bonds must be solid.Bonds, got {type(bonds).__name__}")
         if not isinstance(classes, BondClassTable):
             raise TypeError(f"classes must be solid.BondClassTable, got {type(classes).__name__}")
+        for name in ("radius", "mass", "inertia"):
+            arr = getattr(particles, name)
+            bad = ~(np.isfinite(arr) & (arr > 0))
+            if bad.any():
+                k = int(np.flatnonzero(bad)[0])
+                raise ValueError(
+                    f"particles.{name} must be finite and > 0; particle {k} has {float(arr[k])}"
+                )
         self.particles = particles
         self.bonds = bonds
         self.classes = classes
@@ -586,11 +594,11 @@ class LatticeModel:
                     k = int(np.flatnonzero(bad)[0])
                     return (
                         f"the predicted stable step is NaN: particle {k} has {name} "
-                        f"{arr[k]!r} (radius, mass and inertia must be finite and > 0)"
+                        f"{float(arr[k])} (radius, mass and inertia must be finite and > 0)"
                     )
             return "the predicted stable step is NaN: a stiffness or mass is not finite"
         return (
-            f"the predicted stable step is {limit!r}: no bond, contact or wall stiffness acts "
+            f"the predicted stable step is {float(limit)}: no bond, contact or wall stiffness acts "
             f"on a free degree of freedom (e.g. a lone particle without bonds and without a "
             f"contact law), so there is no default; give time_step explicitly"
         )

@@ -16,6 +16,7 @@ symmetrised. Units SI.
 
 from __future__ import annotations
 
+import warnings
 from typing import NamedTuple
 
 import numpy as np
@@ -93,7 +94,9 @@ def static_solve(model, held, loads=None) -> StaticSolution:
         rhs = rhs + loads.ravel()[free]
     flat = u.ravel()
     if free.size:
-        flat[free] = spla.spsolve(k[free][:, free].tocsc(), rhs)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", spla.MatrixRankWarning)  # refused below instead
+            flat[free] = spla.spsolve(k[free][:, free].tocsc(), rhs)
         if not np.all(np.isfinite(flat[free])):
             raise ValueError(
                 "the stiffness of the free DOFs is singular: some particles are not held "
