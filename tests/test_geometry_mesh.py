@@ -154,8 +154,13 @@ def test_moved_keeps_topology_and_updates_geometry():
 @settings(max_examples=25, deadline=None)
 @given(st.integers(0, 2**31 - 1), st.floats(1.2, 4.0))
 def test_random_mesh_invariants_and_closed_dual_cells(seed, factor):
-    mesh = delaunay_mesh(_random_points(seed), max_side_factor=factor)
-    assume(mesh.n_triangles > 0)
+    pts = _random_points(seed)
+    try:
+        mesh = delaunay_mesh(pts, max_side_factor=factor)
+    except ValueError:  # every triangle removed: refused with the count (tested below)
+        with pytest.raises(ValueError, match="no triangle left"):
+            delaunay_mesh(pts, max_side_factor=factor)
+        assume(False)
     _check_invariants(mesh)
     ln, area = _cell_sums(mesh)
     inside = mesh.node_in_mesh
@@ -179,3 +184,134 @@ def test_dual_face_normals_point_from_a_to_b(seed):
     t = np.max(mesh.side_triangles[s], axis=1)
     out = mesh.boundary_face_midpoints - mesh.triangle_centroids[t]
     assert np.all(np.sum(out * mesh.boundary_face_normals, axis=1) > 0)
+
+
+# --- motion, maps and validation ----------------------------------------------------------
+
+
+def test_moved_shares_topology_and_equals_a_fresh_build():
+    mesh = delaunay_mesh(_random_points(3, 80), max_side_factor=3.0)
+    rng = np.random.default_rng(4)
+    x = mesh.points + rng.uniform(-1e-3, 1e-3, mesh.points.shape)
+    moved = mesh.moved(x)
+    assert moved.triangles is mesh.triangles and moved.sides is mesh.sides
+    fresh = TriangleMesh.from_triangles(x, mesh.triangles)
+    for name in (
+        "triangle_areas",
+        "nodal_areas",
+        "side_lengths",
+        "dual_face_normals",
+        "dual_face_lengths",
+        "dual_face_midpoints",
+        "boundary_face_normals",
+        "boundary_face_lengths",
+        "boundary_face_midpoints",
+    ):
+        np.testing.assert_array_equal(getattr(moved, name), getattr(fresh, name), err_msg=name)
+    np.testing.assert_array_equal(moved.boundary_nodes, fresh.boundary_nodes)
+    _check_invariants(moved)
+
+
+@pytest.mark.parametrize("bad", [np.nan, np.inf])
+def test_moved_refuses_non_finite_positions_naming_the_node(bad):
+    mesh = delaunay_mesh(triangular_lattice(5, 5, 0.5))
+    x = mesh.points.copy()
+    x[7, 1] = bad
+    with pytest.raises(ValueError, match="node 7"):
+        mesh.moved(x)
+    x = mesh.points.copy()
+    x[:, 0] *= -1
+    with pytest.raises(ValueError, match="first: triangle 0"):
+        mesh.moved(x)
+
+
+@settings(max_examples=15, deadline=None)
+@given(st.integers(0, 2**31 - 1))
+def test_side_index_maps_pairs_to_sides(seed):
+    mesh = delaunay_mesh(_random_points(seed), max_side_factor=3.0)
+    s = np.arange(mesh.n_sides)
+    np.testing.assert_array_equal(mesh.side_index(mesh.sides), s)
+    np.testing.assert_array_equal(mesh.side_index(mesh.sides[:, ::-1]), s)
+    rng = np.random.default_rng(seed)
+    pairs = rng.integers(0, mesh.n_nodes, (200, 2))
+    got = mesh.side_index(pairs)
+    keys = {tuple(p) for p in mesh.sides.tolist()}
+    want = [tuple(sorted(p)) in keys for p in pairs.tolist()]
+    np.testing.assert_array_equal(got >= 0, want)
+    hit = got >= 0
+    np.testing.assert_array_equal(mesh.sides[got[hit]], np.sort(pairs[hit], axis=1))
+
+
+def test_side_index_of_lattice_bonds_and_bad_pairs():
+    pk = triangular_lattice(8, 8, 0.5)
+    mesh = delaunay_mesh(pk)
+    bonds = find_bonds(pk)
+    assert np.all(mesh.side_index(bonds) >= 0)  # every bond of the lattice is a side
+    assert mesh.side_index(np.zeros((0, 2), dtype=int)).shape == (0,)
+    with pytest.raises(ValueError, match="pairs must be integer"):
+        mesh.side_index([[0.0, 1.5]])
+    with pytest.raises(ValueError, match="pairs must be node indices"):
+        mesh.side_index([[0, mesh.n_nodes]])
+    with pytest.raises(ValueError, match="shape"):
+        mesh.side_index([[0, 1, 2]])
+
+
+@settings(max_examples=15, deadline=None)
+@given(st.integers(0, 2**31 - 1))
+def test_triangle_angles_sum_to_pi_and_follow_the_law_of_cosines(seed):
+    mesh = delaunay_mesh(_random_points(seed), max_side_factor=3.0)
+    ang = mesh.triangle_angles
+    assert ang.shape == (mesh.n_triangles, 3)
+    np.testing.assert_allclose(ang.sum(axis=1), np.pi, rtol=1e-13)
+    # the side opposite vertex k: a^2 = b^2 + c^2 - 2 b c cos(theta_k)
+    a = mesh.side_lengths[mesh.triangle_sides]
+    b, c = a[:, [1, 2, 0]], a[:, [2, 0, 1]]
+    np.testing.assert_allclose(a**2, b**2 + c**2 - 2 * b * c * np.cos(ang), rtol=1e-9, atol=1e-14)
+    lattice = delaunay_mesh(triangular_lattice(6, 6, 0.5))
+    np.testing.assert_allclose(lattice.triangle_angles, np.pi / 3, rtol=1e-12)
+
+
+def test_triangle_source_maps_to_the_qhull_simplices():
+    from scipy.spatial import Delaunay
+
+    pts = _random_points(11, 100)
+    mesh = delaunay_mesh(pts, max_side_factor=2.0)
+    simplices = Delaunay(pts).simplices
+    np.testing.assert_array_equal(
+        np.sort(mesh.triangles, axis=1), np.sort(simplices[mesh.triangle_source], axis=1)
+    )
+    assert np.unique(mesh.triangle_source).size == mesh.n_triangles
+    again = TriangleMesh.from_triangles(mesh.points, mesh.triangles[::-1])
+    np.testing.assert_array_equal(again.triangle_source, np.arange(mesh.n_triangles))
+    assert mesh.moved(mesh.points).triangle_source is mesh.triangle_source
+
+
+def test_collinear_duplicate_and_empty_inputs_are_refused():
+    with pytest.raises(ValueError, match="collinear"):
+        delaunay_mesh(np.column_stack([np.arange(6.0), 2.0 * np.arange(6.0)]))
+    pts = _random_points(5, 30)
+    dup = np.vstack([pts, pts[[4]]])
+    with pytest.raises(ValueError, match="points 4 and 30 coincide"):
+        delaunay_mesh(dup)
+    near = np.vstack([pts, pts[[4]] + [1e-13, 0.0]])
+    with pytest.raises(ValueError, match="points 4 and 30 coincide"):
+        delaunay_mesh(near)
+    pk = triangular_lattice(5, 5, 0.5)
+    with pytest.raises(ValueError, match="no triangle left"):
+        delaunay_mesh(pk, bonds=[[0, 1]])
+    with pytest.raises(ValueError, match="at least one triangle"):
+        TriangleMesh.from_triangles(pk.position, np.zeros((0, 3), dtype=int))
+
+
+def test_float_and_boolean_node_indices_are_refused_not_truncated():
+    pk = triangular_lattice(5, 5, 0.5)
+    bonds = find_bonds(pk).astype(float)
+    mesh = delaunay_mesh(pk, bonds=bonds)  # integral floats are exact: accepted
+    assert mesh.n_triangles == delaunay_mesh(pk).n_triangles
+    bonds[3, 1] += 0.5
+    with pytest.raises(ValueError, match="bonds must be integer node indices, got"):
+        delaunay_mesh(pk, bonds=bonds)
+    with pytest.raises(ValueError, match="triangles must be integer"):
+        TriangleMesh.from_triangles(pk.position, [[0, 1, 5.5]])
+    with pytest.raises(ValueError, match="booleans"):
+        TriangleMesh.from_triangles(pk.position, [[True, False, True]])

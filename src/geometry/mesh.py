@@ -18,6 +18,16 @@ Conventions
   ``a``, midpoint of ``ab``, centroid, midpoint of ``ca``; its area is one third of the
   triangle's. Interior dual faces join a triangle's centroid to one of its side midpoints and
   separate the side's two nodes; boundary faces are the two halves of each boundary side.
+
+Orders and maps: `delaunay_mesh` keeps the node order of its input (node ``a`` is point ``a``)
+but reorders the triangles (by their smallest, then largest node, for locality) and may swap
+two vertices of a triangle to make it counter-clockwise; ``TriangleMesh.triangle_source`` maps
+each triangle to the simplex of ``scipy.spatial.Delaunay`` it came from. Sides are sorted node
+pairs; `TriangleMesh.side_index` maps any particle pairs (bonds) to them.
+
+Validation: meshes refuse what would silently give a wrong flow domain: fewer than three
+points, collinear points, coincident (or nearly coincident) points, no triangle left after
+removal, non-finite positions, and non-integer node indices.
 """
 
 from __future__ import annotations
@@ -25,11 +35,12 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.spatial import Delaunay, cKDTree
+from numba import njit
+from scipy.spatial import Delaunay, QhullError, cKDTree
 
 from .packing import Packing
 
-__all__ = ["TriangleMesh", "delaunay_mesh"]
+__all__ = ["TriangleMesh", "as_node_indices", "delaunay_mesh"]
 
 #: Default of ``max_side_factor``: a triangle is removed when one of its sides is longer than
 #: this multiple of the local spacing. It must exceed sqrt(2) (diagonal of a square lattice) and
@@ -39,6 +50,63 @@ DEFAULT_MAX_SIDE_FACTOR = 1.6
 #: Triangles with ``area <= DEGENERATE_AREA * (longest side)**2`` are removed as degenerate
 #: (collinear centres on a straight free boundary).
 DEGENERATE_AREA = 1e-10
+
+#: Two points closer than this fraction of the median nearest-neighbour distance are refused as
+#: duplicates: Qhull drops an exact duplicate (a particle silently leaves the flow) and a near
+#: duplicate gives slivers that the degeneracy cut removes (a hole in the mesh).
+DUPLICATE_DISTANCE = 1e-9
+
+#: Points whose spread across their principal line is below this fraction of the spread along
+#: it are refused as collinear (no triangle has a meaningful area).
+COLLINEAR_RATIO = 1e-12
+
+
+def as_node_indices(name: str, values, n_nodes: int, shape_tail: tuple = ()) -> np.ndarray:
+    """Validated int64 node indices in ``[0, n_nodes)``.
+
+    Parameters
+    ----------
+    name : str
+        Name of the argument, used in the messages.
+    values : array_like
+        Integers, or floats with integral values (a float such as 2.7 is refused rather than
+        truncated); booleans are refused (use ``np.flatnonzero(mask)``).
+    n_nodes : int
+        Number of nodes.
+    shape_tail : tuple of int
+        Required trailing shape, e.g. ``(2,)`` for pairs; the result is reshaped to
+        ``(-1, *shape_tail)``.
+
+    Returns
+    -------
+    ndarray of int64
+    """
+    a = np.asarray(values)
+    if a.dtype == bool:
+        raise ValueError(f"{name} must be integer node indices, got booleans (use np.flatnonzero)")
+    if a.size == 0:
+        a = a.astype(np.int64)
+    elif a.dtype.kind == "f":
+        bad = ~(np.isfinite(a) & (a == np.round(a)))
+        if np.any(bad):
+            raise ValueError(
+                f"{name} must be integer node indices, got {a[bad].ravel()[0].item()!r} "
+                "(a float index is not truncated)"
+            )
+        a = a.astype(np.int64)
+    elif a.dtype.kind not in "iu":
+        raise ValueError(f"{name} must be integer node indices, got dtype {a.dtype}")
+    a = a.astype(np.int64, copy=False)
+    if shape_tail:
+        if a.size and (a.ndim == 0 or a.shape[-1] != shape_tail[-1]):
+            want = ", ".join(map(str, shape_tail))
+            raise ValueError(f"{name} must have shape (n, {want}), got {a.shape}")
+        a = a.reshape((-1, *shape_tail))
+    if a.size and (a.min() < 0 or a.max() >= n_nodes):
+        raise ValueError(
+            f"{name} must be node indices in [0, {n_nodes}), got [{a.min()}, {a.max()}]"
+        )
+    return a
 
 
 @dataclass(frozen=True)
@@ -98,6 +166,10 @@ class TriangleMesh:
         Face midpoints [m].
     boundary_face_sides : ndarray, shape (2 n_boundary_sides,), int64
         Boundary side each face is half of.
+    triangle_source : ndarray, shape (n_triangles,), int64
+        Where each triangle came from: its row in ``scipy.spatial.Delaunay(points).simplices``
+        for `delaunay_mesh` (vertices possibly reordered to counter-clockwise), its row in the
+        ``triangles`` given to `from_triangles`. `moved` keeps it.
     """
 
     points: np.ndarray
@@ -123,6 +195,7 @@ class TriangleMesh:
     boundary_face_lengths: np.ndarray
     boundary_face_midpoints: np.ndarray
     boundary_face_sides: np.ndarray
+    triangle_source: np.ndarray
 
     @property
     def n_nodes(self) -> int:
@@ -149,6 +222,45 @@ class TriangleMesh:
         """Triangle centroids, shape (n_triangles, 2) [m]."""
         return self.points[self.triangles].mean(axis=1)
 
+    @property
+    def triangle_angles(self) -> np.ndarray:
+        """Interior angle of every triangle at each of its vertices [rad].
+
+        Returns
+        -------
+        ndarray, shape (n_triangles, 3)
+            Column ``k`` is the angle at vertex ``triangles[:, k]``, in (0, pi); each row sums
+            to pi. The solid area of a dual cell made of disk sectors is
+            ``sum_T theta_Tk r_a^2 / 2`` over the node's triangles.
+        """
+        p = self.points[self.triangles]  # (nt, 3, 2)
+        u = p[:, [1, 2, 0]] - p  # to the next vertex
+        v = p[:, [2, 0, 1]] - p  # to the previous vertex
+        cross = u[..., 0] * v[..., 1] - u[..., 1] * v[..., 0]
+        dot = u[..., 0] * v[..., 0] + u[..., 1] * v[..., 1]
+        return np.arctan2(cross, dot)
+
+    def side_index(self, pairs) -> np.ndarray:
+        """Side index of each particle pair, ``-1`` where the pair is not a side of the mesh.
+
+        Parameters
+        ----------
+        pairs : array_like of int, shape (n_pairs, 2)
+            Node pairs in either order (e.g. the bonds ``(i, j)`` of a lattice).
+
+        Returns
+        -------
+        ndarray of int64, shape (n_pairs,)
+            Index into ``sides`` (so ``sides[s] == sorted(pair)``), or ``-1``.
+        """
+        p = as_node_indices("pairs", pairs, self.n_nodes, (2,))
+        n = np.int64(self.n_nodes)
+        lo, hi = np.minimum(p[:, 0], p[:, 1]), np.maximum(p[:, 0], p[:, 1])
+        keys = lo * n + hi
+        side_keys = self.sides[:, 0] * n + self.sides[:, 1]  # ascending by construction
+        pos = np.minimum(np.searchsorted(side_keys, keys), side_keys.size - 1)
+        return np.where(side_keys[pos] == keys, pos, -1).astype(np.int64)
+
     @classmethod
     def from_triangles(cls, points, triangles) -> TriangleMesh:
         """Build the mesh of a given connectivity.
@@ -156,49 +268,74 @@ class TriangleMesh:
         Parameters
         ----------
         points : array_like, shape (n_nodes, 2)
-            Node positions [m].
-        triangles : array_like, shape (n_triangles, 3)
-            Node triples, either orientation (they are made counter-clockwise); each must have
-            a positive area and every side may be shared by at most two triangles.
+            Node positions [m], finite.
+        triangles : array_like of int, shape (n_triangles, 3)
+            Node triples (at least one), either orientation (they are made counter-clockwise);
+            each must have a positive area and every side may be shared by at most two
+            triangles. The order is kept (``triangle_source`` is ``arange``).
         """
         pts = np.ascontiguousarray(points, dtype=np.float64)
         if pts.ndim != 2 or pts.shape[1] != 2 or not np.all(np.isfinite(pts)):
             raise ValueError(f"points must be a finite (n, 2) array, got shape {pts.shape}")
-        tri = np.array(triangles, dtype=np.int64).reshape(-1, 3)
         n = pts.shape[0]
-        if tri.size and (tri.min() < 0 or tri.max() >= n):
-            raise ValueError(
-                f"triangles must index points in [0, {n}), got [{tri.min()}, {tri.max()}]"
-            )
+        tri = as_node_indices("triangles", triangles, n, (3,)).copy()
+        if tri.shape[0] == 0:
+            raise ValueError("triangles must hold at least one triangle, got none")
         area2 = _signed_double_area(pts, tri)
         flip = area2 < 0
         tri[flip] = tri[flip][:, [0, 2, 1]]
         area2 = np.abs(area2)
         if np.any(area2 <= 0):
-            raise ValueError(f"triangles must have positive area, {int(np.sum(area2 <= 0))} do not")
-        return _build(pts, tri, 0.5 * area2)
+            bad = int(np.flatnonzero(area2 <= 0)[0])
+            raise ValueError(
+                f"triangles must have positive area, {int(np.sum(area2 <= 0))} do not "
+                f"(first: triangle {bad}, nodes {tri[bad].tolist()})"
+            )
+        return _build(pts, tri, 0.5 * area2, np.arange(tri.shape[0], dtype=np.int64))
 
     def moved(self, positions) -> TriangleMesh:
         """The same topology on new node positions (the coupling's small-motion update).
 
+        Only the geometric arrays are recomputed (one numba pass over the triangles and the
+        boundary sides); sides, adjacency and face-node maps are shared with this mesh, so
+        ``moved.triangles is self.triangles``.
+
         Parameters
         ----------
         positions : array_like, shape (n_nodes, 2)
-            New node positions [m].
+            New node positions [m], finite.
 
         Raises
         ------
         ValueError
-            If a triangle has inverted or collapsed (signed area <= 0): rebuild the mesh.
+            If a position is not finite, or a triangle has inverted or collapsed
+            (signed area <= 0): rebuild the mesh (`delaunay_mesh`).
         """
         pts = np.ascontiguousarray(positions, dtype=np.float64)
         if pts.shape != self.points.shape:
             raise ValueError(f"positions must have shape {self.points.shape}, got {pts.shape}")
-        area2 = _signed_double_area(pts, self.triangles)
-        if np.any(area2 <= 0):
-            bad = int(np.sum(area2 <= 0))
-            raise ValueError(f"{bad} triangles inverted or collapsed (area <= 0): rebuild the mesh")
-        return _build(pts, self.triangles, 0.5 * area2)
+        finite = np.isfinite(pts).all(axis=1)
+        if not finite.all():
+            a = int(np.flatnonzero(~finite)[0])
+            raise ValueError(f"positions must be finite, node {a} is at {pts[a].tolist()}")
+        area2 = np.empty(self.n_triangles)
+        _signed_double_areas(pts, self.triangles, area2)
+        bad = area2 <= 0
+        if bad.any():
+            t = int(np.flatnonzero(bad)[0])
+            raise ValueError(
+                f"{int(bad.sum())} triangles inverted or collapsed (area <= 0; first: triangle "
+                f"{t}, nodes {self.triangles[t].tolist()}): rebuild the mesh"
+            )
+        return _with_geometry(self, pts, 0.5 * area2)
+
+    def same_topology(self, other: TriangleMesh) -> bool:
+        """True when ``other`` has the same nodes count and triangles (e.g. ``self.moved(x)``)."""
+        if not isinstance(other, TriangleMesh):
+            return False
+        if other.triangles is self.triangles:
+            return True
+        return other.n_nodes == self.n_nodes and np.array_equal(other.triangles, self.triangles)
 
 
 def delaunay_mesh(
@@ -219,22 +356,31 @@ def delaunay_mesh(
     3. *degenerate*: its area is at most ``DEGENERATE_AREA`` times its longest side squared.
 
     Nodes left in no triangle (loose grains, isolated centres) stay in the mesh with zero
-    nodal area; `TriangleMesh.node_in_mesh` marks them.
+    nodal area; `TriangleMesh.node_in_mesh` marks them. Node ``a`` of the mesh is point ``a``
+    of the input; the triangles are sorted by their smallest then largest node (locality) and
+    ``triangle_source`` gives each one's row in ``scipy.spatial.Delaunay(points).simplices``.
 
     Parameters
     ----------
     packing : Packing or array_like, shape (n, 2)
-        Disk centres [m] (with radii for a `Packing`); at least 3 non-collinear points.
+        Disk centres [m] (with radii for a `Packing`); at least 3 points, finite, not all on a
+        line, no two closer than ``DUPLICATE_DISTANCE`` times the median nearest-neighbour
+        distance.
     max_side_factor : float or None
         Longest allowed side as a multiple of the local spacing, > 1 (default 1.6: keeps the
         diagonals of a square lattice, sqrt(2), and removes hull slivers of a triangular
         lattice, sqrt(3)).
-    bonds : array_like, shape (n_bonds, 2), optional
+    bonds : array_like of int, shape (n_bonds, 2), optional
         Bonded pairs; if given only triangles whose three sides are bonds are kept.
 
     Returns
     -------
     TriangleMesh
+
+    Raises
+    ------
+    ValueError
+        For the invalid inputs above, or when no triangle survives the removal criterion.
     """
     if isinstance(packing, Packing):
         pts, radii = packing.position, packing.radius
@@ -243,13 +389,27 @@ def delaunay_mesh(
         radii = None
         if pts.ndim != 2 or pts.shape[1] != 2 or not np.all(np.isfinite(pts)):
             raise ValueError(f"packing must be a Packing or a finite (n, 2) array, got {pts.shape}")
-    if pts.shape[0] < 3:
-        raise ValueError(f"need at least 3 points for a triangulation, got {pts.shape[0]}")
+    n = pts.shape[0]
+    if n < 3:
+        raise ValueError(f"need at least 3 points for a triangulation, got {n}")
     if max_side_factor is not None and not (np.isfinite(max_side_factor) and max_side_factor > 1):
         raise ValueError(
             f"max_side_factor must be a finite number > 1 or None, got {max_side_factor!r}"
         )
-    tri = Delaunay(pts).simplices.astype(np.int64)
+    bond = None if bonds is None else np.sort(as_node_indices("bonds", bonds, n, (2,)), axis=1)
+    _check_not_collinear(pts)
+    try:
+        delaunay = Delaunay(pts)
+    except QhullError as exc:  # pragma: no cover - the checks above catch the known causes
+        raise ValueError(
+            f"packing: the points cannot be triangulated ({exc.args[0][:80]})"
+        ) from None
+    if delaunay.coplanar.size:  # Qhull leaves out a point that coincides with another
+        i, j = sorted(int(v) for v in delaunay.coplanar[0, [0, 2]])
+        raise ValueError(
+            f"packing: points {i} and {j} coincide (at {pts[i].tolist()}): remove one of them"
+        )
+    tri = delaunay.simplices.astype(np.int64)
     area2 = _signed_double_area(pts, tri)
     flip = area2 < 0
     tri[flip] = tri[flip][:, [0, 2, 1]]
@@ -257,26 +417,70 @@ def delaunay_mesh(
     # side vectors: local side k opposite vertex k
     a, b = tri[:, [1, 2, 0]], tri[:, [2, 0, 1]]
     side_len = np.linalg.norm(pts[b] - pts[a], axis=2)
-    keep = area2 > 2.0 * DEGENERATE_AREA * side_len.max(axis=1) ** 2
+    _check_not_coincident(pts, a, b, side_len)
+    degenerate = ~(area2 > 2.0 * DEGENERATE_AREA * side_len.max(axis=1) ** 2)
+    keep = ~degenerate
+    long_side = np.zeros(tri.shape[0], dtype=bool)
     if max_side_factor is not None:
         if radii is not None:
             spacing = radii[a] + radii[b]
         else:
             nn = cKDTree(pts).query(pts, k=2)[0][:, 1]
             spacing = 0.5 * (nn[a] + nn[b])
-        keep &= np.all(side_len <= max_side_factor * spacing, axis=1)
-    if bonds is not None:
-        bond = np.sort(np.asarray(bonds, dtype=np.int64).reshape(-1, 2), axis=1)
-        n = pts.shape[0]
+        long_side = ~np.all(side_len <= max_side_factor * spacing, axis=1)
+        keep &= ~long_side
+    unbonded = np.zeros(tri.shape[0], dtype=bool)
+    if bond is not None:
         bond_keys = np.unique(bond[:, 0] * n + bond[:, 1])
         side_keys = np.minimum(a, b) * n + np.maximum(a, b)
-        is_bond = np.isin(side_keys, bond_keys)
-        keep &= np.all(is_bond, axis=1)
+        unbonded = ~np.all(np.isin(side_keys, bond_keys), axis=1)
+        keep &= ~unbonded
+    if not keep.any():
+        raise ValueError(
+            f"delaunay_mesh: no triangle left of {tri.shape[0]} ({int(long_side.sum())} with a "
+            f"side longer than max_side_factor = {max_side_factor!r} spacings, "
+            f"{int(unbonded.sum())} with a side that is not a bond, {int(degenerate.sum())} "
+            "degenerate)"
+        )
+    source = np.flatnonzero(keep).astype(np.int64)
     tri = tri[keep]
     # locality: triangles ordered by their smallest node
     order = np.lexsort((tri.max(axis=1), tri.min(axis=1)))
     tri = np.ascontiguousarray(tri[order])
-    return _build(pts, tri, 0.5 * area2[keep][order])
+    return _build(pts, tri, 0.5 * area2[keep][order], source[order])
+
+
+def _check_not_collinear(pts: np.ndarray) -> None:
+    """Refuse a point set without area (all points on one line), before Qhull sees it."""
+    centred = pts - pts.mean(axis=0)
+    s = np.linalg.svd(centred, compute_uv=False)
+    if s[1] <= COLLINEAR_RATIO * s[0]:
+        raise ValueError(
+            f"packing: all {pts.shape[0]} points are collinear (on one line): a triangulation "
+            "needs points that span an area"
+        )
+
+
+def _check_not_coincident(pts, a, b, side_len) -> None:
+    """Refuse two points closer than ``DUPLICATE_DISTANCE`` times the median spacing.
+
+    A point's nearest neighbour is one of its Delaunay neighbours, so the shortest side at each
+    node of the full triangulation is its nearest-neighbour distance.
+    """
+    n = pts.shape[0]
+    nn = np.full(n, np.inf)
+    np.minimum.at(nn, a.ravel(), side_len.ravel())
+    np.minimum.at(nn, b.ravel(), side_len.ravel())
+    finite = nn[np.isfinite(nn)]
+    scale = float(np.median(finite)) if finite.size else 0.0
+    close = side_len <= DUPLICATE_DISTANCE * scale
+    if close.any():
+        t, k = (int(v) for v in np.argwhere(close)[0])
+        i, j = sorted((int(a[t, k]), int(b[t, k])))
+        raise ValueError(
+            f"packing: points {i} and {j} coincide (distance {side_len[t, k]:.3g} m, median "
+            f"spacing {scale:.3g} m, at {pts[i].tolist()}): remove one of them"
+        )
 
 
 def _signed_double_area(pts: np.ndarray, tri: np.ndarray) -> np.ndarray:
@@ -286,14 +490,103 @@ def _signed_double_area(pts: np.ndarray, tri: np.ndarray) -> np.ndarray:
     return e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0]
 
 
-def _build(pts: np.ndarray, tri: np.ndarray, area: np.ndarray) -> TriangleMesh:
+@njit(cache=True)
+def _signed_double_areas(pts, tri, out):
+    """Kernel of `_signed_double_area` (the same arithmetic, bitwise the same result)."""
+    for t in range(tri.shape[0]):
+        i, j, k = tri[t, 0], tri[t, 1], tri[t, 2]
+        e1x = pts[j, 0] - pts[i, 0]
+        e1y = pts[j, 1] - pts[i, 1]
+        e2x = pts[k, 0] - pts[i, 0]
+        e2y = pts[k, 1] - pts[i, 1]
+        out[t] = e1x * e2y - e1y * e2x
+
+
+@njit(cache=True)
+def _geometry_kernel(
+    pts,
+    tri,
+    sides,
+    boundary_sides,
+    side_triangles,
+    side_lengths,
+    face_normals,
+    face_lengths,
+    face_midpoints,
+    bface_normals,
+    bface_lengths,
+    bface_midpoints,
+):
+    """Side lengths, interior dual faces and boundary faces of counter-clockwise triangles.
+
+    Interior face ``3 t + k``: from the centroid of ``t`` to the midpoint of its local side
+    ``k`` (vertices ``a = (k+1) % 3 -> b = (k+2) % 3``); unit normal from the cell of ``a``
+    into that of ``b``; midpoint [m]. Boundary faces ``2 m, 2 m + 1``: the halves of boundary
+    side ``m`` at its first and second node, normal out of the mesh.
+    """
+    for s in range(sides.shape[0]):
+        dx = pts[sides[s, 1], 0] - pts[sides[s, 0], 0]
+        dy = pts[sides[s, 1], 1] - pts[sides[s, 0], 1]
+        side_lengths[s] = np.sqrt(dx * dx + dy * dy)
+    for t in range(tri.shape[0]):
+        cx = (pts[tri[t, 0], 0] + pts[tri[t, 1], 0] + pts[tri[t, 2], 0]) / 3.0
+        cy = (pts[tri[t, 0], 1] + pts[tri[t, 1], 1] + pts[tri[t, 2], 1]) / 3.0
+        for k in range(3):
+            a = tri[t, (k + 1) % 3]
+            b = tri[t, (k + 2) % 3]
+            mx = 0.5 * (pts[a, 0] + pts[b, 0])
+            my = 0.5 * (pts[a, 1] + pts[b, 1])
+            vx = mx - cx
+            vy = my - cy
+            length = np.sqrt(vx * vx + vy * vy)
+            nx = vy / length
+            ny = -vx / length
+            if nx * (pts[b, 0] - pts[a, 0]) + ny * (pts[b, 1] - pts[a, 1]) < 0.0:
+                nx = -nx
+                ny = -ny
+            f = 3 * t + k
+            face_normals[f, 0] = nx
+            face_normals[f, 1] = ny
+            face_lengths[f] = length
+            face_midpoints[f, 0] = 0.5 * (mx + cx)
+            face_midpoints[f, 1] = 0.5 * (my + cy)
+    for m in range(boundary_sides.shape[0]):
+        s = boundary_sides[m]
+        i = sides[s, 0]
+        j = sides[s, 1]
+        dx = pts[j, 0] - pts[i, 0]
+        dy = pts[j, 1] - pts[i, 1]
+        blen = np.sqrt(dx * dx + dy * dy)
+        # the triangle on the left of i -> j: the outside is to the right, and vice versa
+        sign = 1.0 if side_triangles[s, 0] >= 0 else -1.0
+        ox = sign * dy / blen
+        oy = -sign * dx / blen
+        bx = 0.5 * (pts[i, 0] + pts[j, 0])
+        by = 0.5 * (pts[i, 1] + pts[j, 1])
+        for h in range(2):
+            node = i if h == 0 else j
+            f = 2 * m + h
+            bface_normals[f, 0] = ox
+            bface_normals[f, 1] = oy
+            bface_lengths[f] = 0.5 * blen
+            bface_midpoints[f, 0] = 0.5 * (pts[node, 0] + bx)
+            bface_midpoints[f, 1] = 0.5 * (pts[node, 1] + by)
+
+
+def _build(pts: np.ndarray, tri: np.ndarray, area: np.ndarray, source: np.ndarray) -> TriangleMesh:
     """Derive every array of a `TriangleMesh` from counter-clockwise triangles and their areas."""
     n, nt = pts.shape[0], tri.shape[0]
     a = tri[:, [1, 2, 0]]  # start of local side k
     b = tri[:, [2, 0, 1]]  # end of local side k (counter-clockwise direction)
     lo, hi = np.minimum(a, b), np.maximum(a, b)
     keys = (lo * n + hi).ravel()
-    side_keys, inverse = np.unique(keys, return_inverse=True)
+    order_keys = np.argsort(keys, kind="stable")
+    sorted_keys = keys[order_keys]
+    first = np.ones(keys.size, dtype=bool)
+    first[1:] = sorted_keys[1:] != sorted_keys[:-1]
+    side_keys = sorted_keys[first]
+    inverse = np.empty(keys.size, dtype=np.int64)
+    inverse[order_keys] = np.cumsum(first) - 1
     sides = np.column_stack([side_keys // n, side_keys % n]).astype(np.int64)
     triangle_sides = inverse.reshape(nt, 3).astype(np.int64)
     ns = sides.shape[0]
@@ -303,7 +596,7 @@ def _build(pts: np.ndarray, tri: np.ndarray, area: np.ndarray) -> TriangleMesh:
     owner = np.repeat(np.arange(nt, dtype=np.int64), 3)
     col = np.where(left, 0, 1)
     flat_slot = inverse * 2 + col
-    if np.unique(flat_slot).size != flat_slot.size:
+    if np.bincount(flat_slot, minlength=2 * ns).max() > 1:
         raise ValueError("a side is shared by more than two triangles (non-manifold connectivity)")
     side_triangles.ravel()[flat_slot] = owner
     # node -> triangle CSR (stable sort keeps triangles ascending per node)
@@ -312,64 +605,96 @@ def _build(pts: np.ndarray, tri: np.ndarray, area: np.ndarray) -> TriangleMesh:
     counts = np.bincount(flat, minlength=n)
     indptr = np.zeros(n + 1, dtype=np.int64)
     np.cumsum(counts, out=indptr[1:])
-    node_triangle_indices = (order // 3).astype(np.int64)
-    node_triangle_slots = (order % 3).astype(np.int64)
-    nodal_areas = np.bincount(flat, weights=np.repeat(area / 3.0, 3), minlength=n).astype(
-        np.float64
-    )
-    side_lengths = np.linalg.norm(pts[sides[:, 1]] - pts[sides[:, 0]], axis=1)
-    # interior dual faces: centroid -> midpoint of local side k, separating a and b
-    centroid = pts[tri].mean(axis=1)
-    mid = 0.5 * (pts[a] + pts[b])  # (nt, 3, 2)
-    vec = mid - centroid[:, None, :]
-    normal = np.stack([vec[..., 1], -vec[..., 0]], axis=-1)
-    length = np.linalg.norm(vec, axis=2)
-    normal /= length[..., None]
-    ab = pts[b] - pts[a]
-    sign = np.sign(np.sum(normal * ab, axis=2))
-    normal *= sign[..., None]
-    dual_face_nodes = np.stack([a, b], axis=-1).reshape(-1, 2)
-    dual_face_normals = normal.reshape(-1, 2)
-    dual_face_lengths = length.ravel()
-    dual_face_midpoints = (0.5 * (mid + centroid[:, None, :])).reshape(-1, 2)
-    dual_face_sides = triangle_sides.ravel().copy()
-    # boundary sides and their half-side faces
     boundary_sides = np.flatnonzero(np.any(side_triangles < 0, axis=1)).astype(np.int64)
-    bi, bj = sides[boundary_sides, 0], sides[boundary_sides, 1]
-    d = pts[bj] - pts[bi]
-    blen = np.linalg.norm(d, axis=1)
-    right = np.column_stack([d[:, 1], -d[:, 0]]) / blen[:, None]
-    # triangle on the left of i -> j: the outside is to the right, and vice versa
-    outward = np.where((side_triangles[boundary_sides, 0] >= 0)[:, None], right, -right)
-    bmid = 0.5 * (pts[bi] + pts[bj])
-    boundary_face_nodes = np.column_stack([bi, bj]).ravel()
-    boundary_face_normals = np.repeat(outward, 2, axis=0)
-    boundary_face_lengths = np.repeat(0.5 * blen, 2)
-    boundary_face_midpoints = 0.5 * (pts[boundary_face_nodes] + np.repeat(bmid, 2, axis=0))
-    boundary_face_sides = np.repeat(boundary_sides, 2)
-    boundary_nodes = np.unique(boundary_face_nodes).astype(np.int64)
-    return TriangleMesh(
+    boundary_face_nodes = sides[boundary_sides].ravel().astype(np.int64)
+    topology = TriangleMesh(
         points=pts,
         triangles=tri,
         sides=sides,
         triangle_sides=triangle_sides,
         side_triangles=side_triangles,
         node_triangle_indptr=indptr,
-        node_triangle_indices=node_triangle_indices,
-        node_triangle_slots=node_triangle_slots,
-        triangle_areas=np.ascontiguousarray(area, dtype=np.float64),
+        node_triangle_indices=(order // 3).astype(np.int64),
+        node_triangle_slots=(order % 3).astype(np.int64),
+        triangle_areas=area,
+        nodal_areas=area,
+        side_lengths=area,
+        boundary_sides=boundary_sides,
+        boundary_nodes=_sorted_unique(boundary_face_nodes, n),
+        dual_face_nodes=np.ascontiguousarray(np.stack([a, b], axis=-1).reshape(-1, 2)),
+        dual_face_normals=area,
+        dual_face_lengths=area,
+        dual_face_midpoints=area,
+        dual_face_sides=triangle_sides.ravel().copy(),
+        boundary_face_nodes=boundary_face_nodes,
+        boundary_face_normals=area,
+        boundary_face_lengths=area,
+        boundary_face_midpoints=area,
+        boundary_face_sides=np.repeat(boundary_sides, 2),
+        triangle_source=np.ascontiguousarray(source, dtype=np.int64),
+    )
+    return _with_geometry(topology, pts, area)
+
+
+def _sorted_unique(nodes: np.ndarray, n: int) -> np.ndarray:
+    """Ascending distinct values of node indices in ``[0, n)`` (``np.unique`` without hashing)."""
+    mask = np.zeros(n, dtype=bool)
+    mask[nodes] = True
+    return np.flatnonzero(mask).astype(np.int64)
+
+
+def _with_geometry(topology: TriangleMesh, pts: np.ndarray, area: np.ndarray) -> TriangleMesh:
+    """A mesh with the topology arrays of ``topology`` and the geometry of ``pts``."""
+    nt, ns = topology.n_triangles, topology.n_sides
+    nb = topology.boundary_sides.shape[0]
+    side_lengths = np.empty(ns)
+    face_normals = np.empty((3 * nt, 2))
+    face_lengths = np.empty(3 * nt)
+    face_midpoints = np.empty((3 * nt, 2))
+    bface_normals = np.empty((2 * nb, 2))
+    bface_lengths = np.empty(2 * nb)
+    bface_midpoints = np.empty((2 * nb, 2))
+    _geometry_kernel(
+        pts,
+        topology.triangles,
+        topology.sides,
+        topology.boundary_sides,
+        topology.side_triangles,
+        side_lengths,
+        face_normals,
+        face_lengths,
+        face_midpoints,
+        bface_normals,
+        bface_lengths,
+        bface_midpoints,
+    )
+    area = np.ascontiguousarray(area, dtype=np.float64)
+    nodal_areas = np.bincount(
+        topology.triangles.ravel(), weights=np.repeat(area / 3.0, 3), minlength=pts.shape[0]
+    ).astype(np.float64)
+    return TriangleMesh(
+        points=pts,
+        triangles=topology.triangles,
+        sides=topology.sides,
+        triangle_sides=topology.triangle_sides,
+        side_triangles=topology.side_triangles,
+        node_triangle_indptr=topology.node_triangle_indptr,
+        node_triangle_indices=topology.node_triangle_indices,
+        node_triangle_slots=topology.node_triangle_slots,
+        triangle_areas=area,
         nodal_areas=nodal_areas,
         side_lengths=side_lengths,
-        boundary_sides=boundary_sides,
-        boundary_nodes=boundary_nodes,
-        dual_face_nodes=np.ascontiguousarray(dual_face_nodes),
-        dual_face_normals=np.ascontiguousarray(dual_face_normals),
-        dual_face_lengths=dual_face_lengths,
-        dual_face_midpoints=np.ascontiguousarray(dual_face_midpoints),
-        dual_face_sides=dual_face_sides,
-        boundary_face_nodes=boundary_face_nodes.astype(np.int64),
-        boundary_face_normals=np.ascontiguousarray(boundary_face_normals),
-        boundary_face_lengths=boundary_face_lengths,
-        boundary_face_midpoints=np.ascontiguousarray(boundary_face_midpoints),
-        boundary_face_sides=boundary_face_sides,
+        boundary_sides=topology.boundary_sides,
+        boundary_nodes=topology.boundary_nodes,
+        dual_face_nodes=topology.dual_face_nodes,
+        dual_face_normals=face_normals,
+        dual_face_lengths=face_lengths,
+        dual_face_midpoints=face_midpoints,
+        dual_face_sides=topology.dual_face_sides,
+        boundary_face_nodes=topology.boundary_face_nodes,
+        boundary_face_normals=bface_normals,
+        boundary_face_lengths=bface_lengths,
+        boundary_face_midpoints=bface_midpoints,
+        boundary_face_sides=topology.boundary_face_sides,
+        triangle_source=topology.triangle_source,
     )
