@@ -130,10 +130,11 @@ def test_mass_balance_closes(mesh, scheme, tol, fluid):
     flow = _flow(mesh, fluid=fluid, scheme=scheme)
     dt = 20 * flow.stable_time_step()
     reports = [flow.advance(dt, report_substeps=True) for _ in range(5)]
-    assert all(b.relative_error <= tol for r in reports for b in r.substep_balances)
+    assert all(b.exchange_relative_error <= tol for r in reports for b in r.substep_balances)
     final = reports[-1].balance
     assert abs(final.stored - final.initial) > 0  # something happened
-    assert final.relative_error <= tol
+    assert final.exchange_relative_error <= tol
+    assert final.relative_error <= final.exchange_relative_error
     assert final.inflow == pytest.approx(fluid.density * 1e-9 * 5 * dt, rel=1e-12)
 
 
@@ -173,8 +174,17 @@ def test_factorisation_reused_until_permeability_changes(mesh):
     for _ in range(4):
         flow.advance(1.0)
     assert flow.factorizations == 1
+    # a doubled permeability: conjugate gradients preconditioned with the old factors
     flow.set_permeability(2e-12)
-    flow.advance(1.0)
+    twin = _flow(mesh, scheme=BACKWARD_EULER, permeability=2e-12, pressure=flow.pressure.copy())
+    report = flow.advance(1.0)
+    twin.advance(1.0)
+    assert flow.factorizations == 1
+    assert report.solver_iterations > 0
+    np.testing.assert_allclose(flow.pressure, twin.pressure, rtol=0, atol=1e-12 * 1e6)
+    # a change of four decades is beyond the reuse bound: a new factorisation
+    flow.set_permeability(2e-8)
+    assert flow.advance(1.0).factorizations == 1
     assert flow.factorizations == 2
     flow.advance(0.5)  # a new step size needs a new factorisation
     assert flow.factorizations == 3
@@ -227,7 +237,7 @@ def test_gas_newton_converges_with_large_pressure_ratio(mesh):
     for _ in range(3):
         report = flow.advance(dt)
     assert report.newton_iterations < 40
-    assert report.balance.relative_error <= 1e-9
+    assert report.balance.exchange_relative_error <= 1e-9
     assert flow.pressure.min() >= 1e5 * (1 - 1e-9)
     assert flow.pressure.max() <= 1e9 * (1 + 1e-9)
 
@@ -281,7 +291,7 @@ def test_undrained_pore_volume_change(mesh):
     np.testing.assert_allclose(flow.pressure[f] - p0[f], -WATER.bulk_modulus * 1e-5, rtol=1e-3)
     after = flow.balance()
     assert after.stored == pytest.approx(before.stored, rel=1e-14)
-    assert after.relative_error <= 1e-6
+    assert after.exchange_relative_error <= 1e-6
 
 
 def test_borehole_pressure_history_drives_boundary():
@@ -440,11 +450,15 @@ def test_factorisation_survives_a_small_pore_volume_change(mesh):
     twin = _flow(
         mesh, scheme=BACKWARD_EULER, pore_volume=v, porosity=None, pressure=flow.pressure.copy()
     )
+    it0 = flow.solver_iterations
     flow.advance(1.0)
     twin.advance(1.0)
     assert flow.factorizations == 1
+    assert 0 < flow.solver_iterations - it0 <= 4  # a 1e-3 change converges in a few iterations
     np.testing.assert_allclose(flow.pressure, twin.pressure, rtol=1e-12, atol=1e-6)
-    assert flow.balance().relative_error <= 1e-10
-    flow.set_pore_volume(flow.pore_volume * 1.5)  # too far: a new factorisation
+    assert flow.balance().exchange_relative_error <= 1e-10
+    # past the iteration bound (here 1) the matrix is refactorised
+    flow.scheme = Theta(1.0, max_reuse_iterations=1)
+    flow.set_pore_volume(flow.pore_volume * 1.5)
     flow.advance(1.0)
     assert flow.factorizations == 2

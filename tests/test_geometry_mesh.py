@@ -194,7 +194,8 @@ def test_moved_shares_topology_and_equals_a_fresh_build():
     rng = np.random.default_rng(4)
     x = mesh.points + rng.uniform(-1e-3, 1e-3, mesh.points.shape)
     moved = mesh.moved(x)
-    assert moved.triangles is mesh.triangles and moved.sides is mesh.sides
+    assert moved.triangles is mesh.triangles
+    assert moved.sides is mesh.sides
     fresh = TriangleMesh.from_triangles(x, mesh.triangles)
     for name in (
         "triangle_areas",

@@ -259,7 +259,7 @@ def _balance_record(flow, name, params, wall):
         CASE,
         {**params, "scheme": name, "stored_kg": bal.stored, "outflow_kg": bal.outflow},
         f"{name}: relative mass balance error",
-        bal.relative_error,
+        bal.exchange_relative_error,
         tol,
         wall,
     )

@@ -122,7 +122,7 @@ def fracture_contrast(size: str) -> list[Record]:
                     CASE,
                     params,
                     "fracture 1e8, BE: relative mass balance error",
-                    report.balance.relative_error,
+                    report.balance.exchange_relative_error,
                     FRACTURE_BALANCE_TOL,
                     t["wall_s"],
                 ),
@@ -149,7 +149,7 @@ def fracture_contrast(size: str) -> list[Record]:
                     CASE,
                     params,
                     "fracture 1e8, CN: relative mass balance error",
-                    report.balance.relative_error,
+                    report.balance.exchange_relative_error,
                     FRACTURE_BALANCE_TOL,
                     t["wall_s"],
                 ),
@@ -199,7 +199,7 @@ def gas_borehole(size: str) -> list[Record]:
                 report = flow.advance(dt)
                 newton += report.newton_iterations
                 substeps += report.substeps
-                worst = max(worst, report.balance.relative_error)
+                worst = max(worst, report.balance.exchange_relative_error)
                 low, high = min(low, flow.pressure.min()), max(high, flow.pressure.max())
         results[name] = flow.pressure.copy()
         params = {
@@ -324,7 +324,7 @@ def water_fracture(size: str) -> list[Record]:
                 CASE,
                 params,
                 f"1 mm fracture, {name}: relative mass balance error",
-                report.balance.relative_error,
+                report.balance.exchange_relative_error,
                 tol_mass,
                 t["wall_s"],
             ),

@@ -14,19 +14,24 @@ volume [m^3], mass [kg], time [s].
 """
 
 from .boundary import BoreholePressure, InflowBC, PressureBC
-from .flow import DarcyFlow, MassBalance, StepReport, steady_pressure
+from .flow import DarcyFlow, StepReport, steady_pressure
 from .operator import FlowOperator, flow_operator, stiffness_weights, triangle_gradients
-from .schemes import BACKWARD_EULER, CRANK_NICOLSON, Diagonal, Explicit, Theta
+from .schemes import BACKWARD_EULER, CRANK_NICOLSON, MAX_SUBSTEPS, Diagonal, Explicit, Theta
+from .state import FlowState, FlowStateError, MassBalance
 from .storage import IdealGas, Liquid, pore_volume
+from .transfer import TransferReport, dual_cell_overlap, transfer_mass
 
 __all__ = [
     "BACKWARD_EULER",
     "CRANK_NICOLSON",
+    "MAX_SUBSTEPS",
     "BoreholePressure",
     "DarcyFlow",
     "Diagonal",
     "Explicit",
     "FlowOperator",
+    "FlowState",
+    "FlowStateError",
     "IdealGas",
     "InflowBC",
     "Liquid",
@@ -34,9 +39,12 @@ __all__ = [
     "PressureBC",
     "StepReport",
     "Theta",
+    "TransferReport",
+    "dual_cell_overlap",
     "flow_operator",
     "pore_volume",
     "steady_pressure",
     "stiffness_weights",
+    "transfer_mass",
     "triangle_gradients",
 ]

@@ -349,3 +349,64 @@ def triangle_gradients(points, triangles, p, out):
             gy -= pm * dx
         out[t, 0] = 2.0 * gx / area2
         out[t, 1] = 2.0 * gy / area2
+
+
+@njit(cache=True)
+def first_invalid_pressure(p, state, low):
+    """First node with ``state > 0`` whose pressure is not finite and above ``low`` [Pa], or -1.
+
+    ``low`` is ``p_ref - B`` for the liquid (zero density) and 0 for the gas. Serial: it stops
+    at the first offender, and the whole pass costs a few microseconds per 1e4 nodes.
+    """
+    for a in range(p.shape[0]):
+        if state[a] > 0 and not (p[a] > low and p[a] < np.inf):
+            return a
+    return -1
+
+
+@njit(cache=True)
+def stiffness_weights(pts, tri, area, out):
+    """``out[t, k] = -(N_a . N_b) / (4 A_t)`` for local side ``k`` of every triangle [-].
+
+    ``N_j`` is the outward normal times length of the side opposite vertex ``j`` (the side
+    ``j+1 -> j+2`` of a counter-clockwise triangle, normal ``(dy, -dx)``), ``a = (k+1) % 3``,
+    ``b = (k+2) % 3``: the half-cotangent of the angle at vertex ``k`` (the arithmetic of the
+    vectorised form, so the same floats).
+    """
+    for t in range(tri.shape[0]):
+        v0, v1, v2 = tri[t, 0], tri[t, 1], tri[t, 2]
+        # N_0: side v1 -> v2, N_1: side v2 -> v0, N_2: side v0 -> v1
+        n0x, n0y = pts[v2, 1] - pts[v1, 1], -(pts[v2, 0] - pts[v1, 0])
+        n1x, n1y = pts[v0, 1] - pts[v2, 1], -(pts[v0, 0] - pts[v2, 0])
+        n2x, n2y = pts[v1, 1] - pts[v0, 1], -(pts[v1, 0] - pts[v0, 0])
+        four_area = 4.0 * area[t]
+        out[t, 0] = -(n1x * n2x + n1y * n2y) / four_area
+        out[t, 1] = -(n2x * n0x + n2y * n0y) / four_area
+        out[t, 2] = -(n0x * n1x + n0y * n1y) / four_area
+
+
+@njit(cache=True)
+def neighbour_csr(n, sides, indptr, nbr, entry_sides):
+    """Node-to-neighbour CSR of sorted sides ``(i < j)``: neighbours ascending within a node.
+
+    ``indptr`` (n + 1) is filled here; ``nbr`` and ``entry_sides`` have ``2 n_sides`` entries.
+    Sides are sorted by ``(i, j)``, so the smaller neighbours of a node (from sides ``(b, a)``)
+    arrive in ascending order, then the larger ones (from ``(a, b)``).
+    """
+    indptr[:] = 0
+    for s in range(sides.shape[0]):
+        indptr[sides[s, 0] + 1] += 1
+        indptr[sides[s, 1] + 1] += 1
+    for a in range(n):
+        indptr[a + 1] += indptr[a]
+    fill = indptr[:-1].copy()
+    for s in range(sides.shape[0]):  # smaller neighbour i of node j
+        j = sides[s, 1]
+        nbr[fill[j]] = sides[s, 0]
+        entry_sides[fill[j]] = s
+        fill[j] += 1
+    for s in range(sides.shape[0]):  # larger neighbour j of node i
+        i = sides[s, 0]
+        nbr[fill[i]] = sides[s, 1]
+        entry_sides[fill[i]] = s
+        fill[i] += 1

@@ -12,6 +12,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from particle_lattice.geometry.mesh import as_node_indices
+
 __all__ = ["BoreholePressure", "InflowBC", "PressureBC"]
 
 
@@ -61,7 +63,8 @@ class PressureBC:
     Parameters
     ----------
     nodes : array_like of int
-        Node indices (at least one; with per-node values, no repeats).
+        Node indices (at least one; with per-node values, no repeats); integers or
+        integral floats (2.7 is refused, not truncated), not a boolean mask.
     pressure : float, array_like or callable
         Pressure [Pa]: a constant, one constant per node of ``nodes`` (e.g. a hydrostatic
         profile), or ``f(t) -> float`` applied to every node.
@@ -82,7 +85,7 @@ class PressureBC:
                     f"PressureBC.pressure must be finite or callable, got {self.pressure!r}"
                 )
             return
-        nodes = np.asarray(self.nodes, dtype=np.int64).ravel()
+        nodes = as_node_indices("PressureBC.nodes", self.nodes, None).ravel()
         if values.shape != nodes.shape or nodes.size == 0:
             raise ValueError(
                 f"PressureBC.pressure per node must have the shape of nodes {nodes.shape}, "
@@ -114,7 +117,7 @@ class InflowBC:
     Parameters
     ----------
     nodes : array_like of int
-        Node indices (at least one).
+        Node indices (at least one), as for `PressureBC`.
     rate : float or callable
         Total inflow [m^3/s of fluid at its reference density; mass rate = density * rate],
         constant or ``f(t)``; negative for extraction. Split among the nodes by ``weights``.
@@ -156,7 +159,7 @@ class InflowBC:
 
 
 def _node_array(name, nodes) -> np.ndarray:
-    a = np.unique(np.asarray(nodes, dtype=np.int64).ravel())
+    a = np.unique(as_node_indices(name, nodes, None).ravel())
     if a.size == 0:
         raise ValueError(f"{name} must name at least one node")
     return a

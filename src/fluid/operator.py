@@ -44,13 +44,9 @@ def stiffness_weights(mesh: TriangleMesh) -> np.ndarray:
     -------
     ndarray, shape (n_triangles, 3)
     """
-    pts, tri = mesh.points, mesh.triangles
-    # side opposite vertex k runs from vertex k+1 to k+2; outward normal of i -> j is (dy, -dx)
-    d = pts[tri[:, [2, 0, 1]]] - pts[tri[:, [1, 2, 0]]]  # (nt, 3, 2) side vectors
-    normal = np.stack([d[..., 1], -d[..., 0]], axis=-1)
-    na = normal[:, [1, 2, 0]]
-    nb = normal[:, [2, 0, 1]]
-    return -np.sum(na * nb, axis=2) / (4.0 * mesh.triangle_areas[:, None])
+    out = np.empty((mesh.n_triangles, 3))
+    _kernels.stiffness_weights(mesh.points, mesh.triangles, mesh.triangle_areas, out)
+    return out
 
 
 def triangle_gradients(mesh: TriangleMesh, pressure) -> np.ndarray:
@@ -199,7 +195,17 @@ def flow_operator(
                 f"triangle_mobility must have shape ({nt},) or ({nt}, 3), got {k_tri.shape}"
             )
         _check_mobility("triangle_mobility", k_tri)
-    weights = stiffness_weights(mesh)
+    return _operator_from(
+        mesh, k_tri, float(thickness), stiffness_weights(mesh), _neighbour_csr(mesh)
+    )
+
+
+def _operator_from(mesh, k_tri, thickness, weights, csr) -> FlowOperator:
+    """`FlowOperator` from a validated mobility per triangle side, the weights and the CSR.
+
+    ``weights`` is `stiffness_weights` of ``mesh`` and ``csr`` its `_neighbour_csr` (both may be
+    kept while the geometry, respectively the topology, is unchanged).
+    """
     # A side opposite an obtuse angle has a negative weight; in that triangle it uses the
     # smallest mobility of the triangle's sides, so every triangle's contribution stays
     # positive semi-definite (exactly P1 when the mobility is constant in the triangle).
@@ -208,9 +214,9 @@ def flow_operator(
         k_tri = np.where(obtuse, k_tri.min(axis=1)[:, None], k_tri)
     k_tri = np.ascontiguousarray(k_tri)
     side_cond = float(thickness) * np.bincount(
-        mesh.triangle_sides.ravel(), weights=(weights * k_tri).ravel(), minlength=ns
+        mesh.triangle_sides.ravel(), weights=(weights * k_tri).ravel(), minlength=mesh.n_sides
     )
-    indptr, nbr, entry_sides = _neighbour_csr(mesh)
+    indptr, nbr, entry_sides = csr
     return FlowOperator(
         mesh=mesh,
         thickness=float(thickness),
@@ -226,14 +232,11 @@ def flow_operator(
 def _neighbour_csr(mesh: TriangleMesh):
     """Node-to-neighbour CSR of the sides: ``(indptr, neighbours, entry_sides)``."""
     n, ns = mesh.n_nodes, mesh.n_sides
-    i, j = mesh.sides[:, 0], mesh.sides[:, 1]
-    rows = np.concatenate([i, j])
-    cols = np.concatenate([j, i])
-    sid = np.concatenate([np.arange(ns), np.arange(ns)]).astype(np.int64)
-    order = np.lexsort((cols, rows))
-    indptr = np.zeros(n + 1, dtype=np.int64)
-    np.cumsum(np.bincount(rows, minlength=n), out=indptr[1:])
-    return indptr, np.ascontiguousarray(cols[order]), np.ascontiguousarray(sid[order])
+    indptr = np.empty(n + 1, dtype=np.int64)
+    nbr = np.empty(2 * ns, dtype=np.int64)
+    entry_sides = np.empty(2 * ns, dtype=np.int64)
+    _kernels.neighbour_csr(n, mesh.sides, indptr, nbr, entry_sides)
+    return indptr, nbr, entry_sides
 
 
 def _check_mobility(name, k):

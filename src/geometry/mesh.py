@@ -61,8 +61,8 @@ DUPLICATE_DISTANCE = 1e-9
 COLLINEAR_RATIO = 1e-12
 
 
-def as_node_indices(name: str, values, n_nodes: int, shape_tail: tuple = ()) -> np.ndarray:
-    """Validated int64 node indices in ``[0, n_nodes)``.
+def as_node_indices(name: str, values, n_nodes: int | None, shape_tail: tuple = ()) -> np.ndarray:
+    """Validated int64 node indices in ``[0, n_nodes)`` (``>= 0`` when ``n_nodes`` is None).
 
     Parameters
     ----------
@@ -71,8 +71,8 @@ def as_node_indices(name: str, values, n_nodes: int, shape_tail: tuple = ()) -> 
     values : array_like
         Integers, or floats with integral values (a float such as 2.7 is refused rather than
         truncated); booleans are refused (use ``np.flatnonzero(mask)``).
-    n_nodes : int
-        Number of nodes.
+    n_nodes : int or None
+        Number of nodes; None checks only that the indices are not negative.
     shape_tail : tuple of int
         Required trailing shape, e.g. ``(2,)`` for pairs; the result is reshaped to
         ``(-1, *shape_tail)``.
@@ -102,7 +102,9 @@ def as_node_indices(name: str, values, n_nodes: int, shape_tail: tuple = ()) -> 
             want = ", ".join(map(str, shape_tail))
             raise ValueError(f"{name} must have shape (n, {want}), got {a.shape}")
         a = a.reshape((-1, *shape_tail))
-    if a.size and (a.min() < 0 or a.max() >= n_nodes):
+    if a.size and n_nodes is None and a.min() < 0:
+        raise ValueError(f"{name} must be node indices >= 0, got {a.min()}")
+    if a.size and n_nodes is not None and (a.min() < 0 or a.max() >= n_nodes):
         raise ValueError(
             f"{name} must be node indices in [0, {n_nodes}), got [{a.min()}, {a.max()}]"
         )

@@ -1,0 +1,252 @@
+"""Sparse linear algebra of the implicit schemes and its caches (private).
+
+`Solver` owns what can be reused between steps of a `FlowState`: the sparsity pattern of the
+free-free block (kept while the triangles and node roles are unchanged), the SuperLU
+factorisation of the liquid's implicit matrix ``S/h + theta K_ff`` with its reuse, and the
+Lanczos estimate of the explicit stable step. Caches key on ``FlowState.versions``.
+
+Reuse of the factorisation (liquid). A factorisation belongs to one step ``h``, one ``theta``
+and one pattern; a new ``h`` or ``theta`` or pattern refactorises. While those are unchanged
+and the matrix itself is too (no change of pore volume, geometry or permeability since the
+factorisation) a solve is direct, with iterative refinement. When the matrix changed (the
+coupling's ``set_pore_volume``, ``move`` and ``set_permeability`` every step), it is solved by
+conjugate gradients preconditioned with the old factorisation (both matrices are symmetric
+positive definite): a relative change ``eps`` of the storage converges in about
+``log(1e-13) / log(eps / 4)`` iterations, a change of a few sides' permeability (broken bonds) in
+about as many iterations as sides changed. When the iterations needed pass the bound
+(`Theta.max_reuse_iterations`), the matrix is refactorised. Counters: ``factorizations`` and
+``iterations`` (refinement and conjugate-gradient iterations).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import scipy.sparse as sp
+import scipy.sparse.linalg as spla
+
+from . import _kernels
+from .state import FREE, FlowState
+
+#: Conjugate-gradient target: residual below this fraction of ``max |rhs|`` (as the refinement).
+RESIDUAL_TARGET = 1e-13
+
+
+class Solver:
+    """Pattern, factorisation and spectral-estimate caches of one `FlowState`."""
+
+    def __init__(self):
+        self.factorizations = 0
+        self.iterations = 0
+        self._pattern = None
+        self._pattern_key = None
+        self._lu = None
+        self._lu_key = None
+        self._lu_versions = None
+        self._lu_matrix = None
+        self._lu_floor = 0.0
+        self._last_matrix = None
+        self._spectral_key = None
+        self._spectral_value = math.inf
+
+    # ----------------------------------------------------------------- pattern
+    def pattern(self, state: FlowState) -> dict:
+        """CSR pattern of ``operator + diagonal`` restricted to the free nodes."""
+        key = state.versions["topology"]
+        if self._pattern is not None and self._pattern_key == key:
+            return self._pattern
+        op = state.operator
+        n = state.mesh.n_nodes
+        rows_off = np.repeat(np.arange(n, dtype=np.int64), np.diff(op.indptr))
+        rows = np.concatenate([rows_off, np.arange(n, dtype=np.int64)])
+        cols = np.concatenate([op.neighbours, np.arange(n, dtype=np.int64)])
+        order = np.lexsort((cols, rows))
+        pos = np.empty_like(order)
+        pos[order] = np.arange(order.size)
+        off_pos, diag_pos = pos[: rows_off.size], pos[rows_off.size :]
+        rows_s, cols_s = rows[order], cols[order]
+        is_free = state.roles == FREE
+        keep = is_free[rows_s] & is_free[cols_s]
+        local = np.full(n, -1, dtype=np.int64)
+        local[state.free] = np.arange(state.free.size)
+        nf = state.free.size
+        ff_indptr = np.zeros(nf + 1, dtype=np.int64)
+        np.cumsum(np.bincount(local[rows_s[keep]], minlength=nf), out=ff_indptr[1:])
+        ff_indices = local[cols_s[keep]]
+        ff_rows = np.repeat(np.arange(nf), np.diff(ff_indptr))
+        self._pattern = {
+            "off_pos": off_pos,
+            "diag_pos": diag_pos,
+            "keep": keep,
+            "nnz": order.size,
+            "ff_indices": ff_indices,
+            "ff_indptr": ff_indptr,
+            "ff_diag": np.flatnonzero(ff_indices == ff_rows),
+            "rows_off": rows_off,
+            "nf": nf,
+        }
+        self._pattern_key = key
+        self._lu = None  # a factorisation belongs to its pattern
+        return self._pattern
+
+    def _csr(self, pat, data) -> sp.csr_matrix:
+        nf = pat["nf"]
+        return sp.csr_matrix((data, pat["ff_indices"], pat["ff_indptr"]), shape=(nf, nf))
+
+    # ----------------------------------------------------------------- liquid
+    def matrix_data(self, state: FlowState, theta: float, h: float, storage) -> np.ndarray:
+        """Data of ``S/h + theta K`` on the free-free block (liquid), in the pattern's order."""
+        pat = self.pattern(state)
+        op = state.operator
+        data = np.zeros(pat["nnz"])
+        data[pat["off_pos"]] = -theta * op.conductance
+        diag = np.bincount(pat["rows_off"], weights=op.conductance, minlength=state.mesh.n_nodes)
+        data[pat["diag_pos"]] = theta * diag
+        data = data[pat["keep"]]
+        data[pat["ff_diag"]] += storage / h
+        return data
+
+    def system_matrix(self, state: FlowState, theta: float, h: float) -> sp.csr_matrix:
+        """The liquid's implicit matrix ``S/h + theta K_ff`` [m^3/(Pa s)] (free nodes)."""
+        storage = state.storage_liquid()[state.free]
+        return self._csr(self.pattern(state), self.matrix_data(state, theta, h, storage))
+
+    def factorize(self, state: FlowState, data):
+        """SuperLU factorisation of the free-free matrix with ``data`` (counted)."""
+        a = self._csr(self.pattern(state), data)
+        self._last_matrix = a
+        self.factorizations += 1
+        return spla.splu(a.tocsc(), permc_spec="MMD_AT_PLUS_A")
+
+    def solve_liquid(self, state, h, theta, storage, rhs, max_reuse_iterations):
+        """Solve ``(S/h + theta K_ff) x = rhs``, reusing the factorisation where it can."""
+        key = (h, theta, state.versions["topology"])
+        versions = (state.versions["operator"], state.versions["volume"])
+        self.pattern(state)  # may drop a factorisation of an old pattern
+        if self._lu is None or self._lu_key != key:
+            return self._fresh(state, h, theta, storage, rhs, key, versions)
+        if self._lu_versions == versions:
+            x, _ = self._refine(self._lu_matrix, rhs, self._lu.solve(rhs))
+            return x
+        a = self._csr(self._pattern, self.matrix_data(state, theta, h, storage))
+        x, ok = self._pcg(a, rhs, max_reuse_iterations)
+        if ok:
+            return x
+        return self._fresh(state, h, theta, storage, rhs, key, versions)
+
+    def _fresh(self, state, h, theta, storage, rhs, key, versions):
+        self._lu = self.factorize(state, self.matrix_data(state, theta, h, storage))
+        self._lu_matrix = self._last_matrix
+        self._lu_key, self._lu_versions = key, versions
+        x, norm = self._refine(self._lu_matrix, rhs, self._lu.solve(rhs))
+        scale = np.max(np.abs(rhs)) if rhs.size else 0.0
+        self._lu_floor = norm / scale if scale > 0 else 0.0
+        return x
+
+    def _refine(self, a, rhs, x):
+        """Iterative refinement with the factorisation until the target or a stall."""
+        target = RESIDUAL_TARGET * np.max(np.abs(rhs)) if rhs.size else 0.0
+        previous = np.inf
+        norm = 0.0
+        for _ in range(30):
+            residual = rhs - a @ x
+            norm = np.max(np.abs(residual)) if residual.size else 0.0
+            if norm <= target:
+                return x, norm
+            if norm > 0.5 * previous:  # stalled at the round-off floor of this system
+                break
+            previous = norm
+            self.iterations += 1
+            x = x + self._lu.solve(residual)
+        return x, norm
+
+    def _pcg(self, a, rhs, max_iterations):
+        """Conjugate gradients on ``a`` preconditioned with the kept factorisation.
+
+        Converged when the true residual is below `RESIDUAL_TARGET` of ``max |rhs|`` or below
+        four times the floor the last factorisation reached on its own matrix.
+        """
+        scale = np.max(np.abs(rhs)) if rhs.size else 0.0
+        target = max(RESIDUAL_TARGET, 4.0 * self._lu_floor) * scale
+        x = self._lu.solve(rhs)
+        r = rhs - a @ x
+        if np.max(np.abs(r), initial=0.0) <= target:
+            return x, True
+        z = self._lu.solve(r)
+        d = z.copy()
+        rz = float(r @ z)
+        for _ in range(max_iterations):
+            self.iterations += 1
+            q = a @ d
+            dq = float(d @ q)
+            if not dq > 0:
+                return x, False
+            alpha = rz / dq
+            x = x + alpha * d
+            r = r - alpha * q
+            true_r = rhs - a @ x
+            if np.max(np.abs(true_r)) <= target:
+                return x, True
+            z = self._lu.solve(r)
+            rz_new = float(r @ z)
+            d = z + (rz_new / rz) * d
+            rz = rz_new
+        return x, False
+
+    # ----------------------------------------------------------------- gas
+    def gas_jacobian_data(self, state, theta, h, p, r, dr) -> np.ndarray:
+        """Data of the gas Newton matrix ``V r' + theta h dF/dp`` on the free-free block."""
+        pat = self.pattern(state)
+        op = state.operator
+        full = np.empty(pat["nnz"])
+        _kernels.gas_jacobian(
+            op.indptr, op.neighbours, op.conductance, pat["diag_pos"], p, r, dr, full
+        )
+        data = theta * h * full[pat["keep"]]
+        f = state.free
+        data[pat["ff_diag"]] += state.volume[f] * dr[f]
+        return data
+
+    # ----------------------------------------------------------------- spectral estimate
+    def spectral_step(self, state: FlowState) -> float:
+        """``2 / lambda`` from a Lanczos estimate of the top eigenvalue of ``S^-1/2 K_ff S^-1/2``.
+
+        Cached for a liquid while the conductances and the pore volume are unchanged.
+        """
+        kind = state.eos[0]
+        key = (state.versions["topology"], state.versions["operator"], state.versions["volume"])
+        if kind == _kernels.LIQUID and self._spectral_key == key:
+            return self._spectral_value
+        f = state.free
+        if f.size == 0:
+            return math.inf
+        op = state.operator
+        fluid = state.fluid
+        n = state.mesh.n_nodes
+        if kind == _kernels.LIQUID:
+            cond = op.conductance
+            storage = state.volume[f] / fluid.bulk_modulus
+        else:
+            r = fluid.relative_density(state.pressure)
+            rows = np.repeat(np.arange(n), np.diff(op.indptr))
+            cond = op.conductance * 0.5 * (r[rows] + r[op.neighbours])
+            storage = state.volume[f] * r[f] / (fluid.gamma * state.pressure[f])
+        rows = np.repeat(np.arange(n), np.diff(op.indptr))
+        k = sp.csr_matrix((-cond, op.neighbours, op.indptr), shape=(n, n))
+        k = k + sp.diags(np.bincount(rows, weights=cond, minlength=n))
+        scale = sp.diags(1.0 / np.sqrt(storage))
+        a = (scale @ k.tocsr()[f][:, f] @ scale).tocsr()
+        if f.size <= 64:
+            lam = float(np.linalg.eigvalsh(a.toarray()).max())
+        else:
+            # a fixed start vector: ARPACK's own is random, which made the estimate (and the
+            # figures built on it) change from run to run in the last digits
+            v0 = np.random.default_rng(0).standard_normal(f.size)
+            theta, vec = spla.eigsh(a, k=1, which="LA", tol=1e-10, v0=v0)
+            v = vec[:, 0]
+            lam = float(theta[0] + np.linalg.norm(a @ v - theta[0] * v))
+        value = 2.0 / lam if lam > 0 else math.inf
+        if kind == _kernels.LIQUID:
+            self._spectral_key, self._spectral_value = key, value
+        return value
