@@ -21,10 +21,26 @@ all); the ``_step`` record uses `DarcyFlow` as a user would (one thread below 2e
 Full runs add the work-precision rows of `verification.darcy_transient_step` (kernel
 ``transient_<scheme>``, with ``error`` and ``h_m``, ``dt_s``).
 
+What the coupling does every coupling step, and when it remeshes (one thread; serial
+kernels and SuperLU):
+
+- ``fluid_move``: ``mesh.moved(x)`` and `fluid.DarcyFlow.move` (new geometry, conductances,
+  undrained pore volume) of a jittered lattice;
+- ``fluid_set_permeability``: new per-side permeability (a few broken bonds);
+- ``fluid_implicit_moved``: a backward-Euler step after a move (the kept factorisation
+  preconditions conjugate gradients; ``factorizations`` and ``iterations`` per step are in the
+  record), and ``fluid_implicit_broken``: the same with five sides' permeability raised
+  tenfold every step (broken bonds);
+- ``delaunay_mesh``: the new mesh of the moved nodes (Qhull, then the removal criterion);
+- ``remesh_unchanged``: `DarcyFlow.remesh` onto the Delaunay mesh of a jittered triangular
+  lattice after a small motion (no triangle changes: the matched fast path);
+- ``remesh_flipped``: the same on a square lattice, whose cells are cocircular so a motion of
+  1e-3 spacings flips about half of the diagonals (about half the triangles clipped).
+
 Targets (docs/fluid.md): at 1e4 nodes an explicit step under 1 ms and an implicit step with
 a reused factorisation under 10 ms; at 1e6 nodes the explicit operator above 5e7 sides/s on
-2 threads. For scale: an established pore-scale flow coupling spends 0.22 s per flow step at
-1e4 particles (3D).
+2 threads; a remesh transfer at 1e5 nodes below 0.5 s. For scale: an established pore-scale
+flow coupling spends 0.22 s per flow step at 1e4 particles (3D).
 """
 
 from __future__ import annotations
@@ -149,6 +165,124 @@ def bench_size(n_nodes: int, threads: list[int], min_time: float) -> list[dict]:
     return records
 
 
+def _timed(fn, reps: int = 3) -> float:
+    """Best wall time [s] of ``reps`` calls after a warm-up call."""
+    fn()
+    best = np.inf
+    for _ in range(reps):
+        t0 = time.perf_counter()
+        fn()
+        best = min(best, time.perf_counter() - t0)
+    return best
+
+
+def bench_coupling_updates(n_nodes: int) -> list[dict]:
+    """Move, permeability update, implicit step after them, Delaunay and remesh (1 thread)."""
+    previous = numba.get_num_threads()
+    numba.set_num_threads(1)
+    try:
+        return _coupling_updates(n_nodes)
+    finally:
+        numba.set_num_threads(previous)
+
+
+def _coupling_updates(n_nodes: int) -> list[dict]:
+    records = []
+    rng = np.random.default_rng(3)
+    side = int(round(np.sqrt(n_nodes)))
+    h = 0.005
+    pk = geometry.triangular_lattice(side, side, 0.5 * h)
+    x0 = pk.position + rng.uniform(-0.05, 0.05, pk.position.shape) * h
+    mesh = geometry.delaunay_mesh(x0)
+    left = np.flatnonzero(mesh.points[:, 0] < 0.8 * h)
+    flow = DarcyFlow(
+        mesh,
+        WATER,
+        permeability=1e-12,
+        porosity=0.1,
+        pressure=0.0,
+        pressure_bcs=[PressureBC(left, 1e6)],
+        scheme=BACKWARD_EULER,
+    )
+    dt = 100 * flow.stable_time_step()
+    flow.advance(dt)
+    state = {"x": mesh.points.copy()}
+
+    def geometry_pore_volume(m):
+        return 0.1 * flow.thickness * m.nodal_areas
+
+    def move():
+        state["x"] = state["x"] + rng.uniform(-1e-6, 1e-6, mesh.points.shape) * h
+        moved = flow.mesh.moved(state["x"])
+        flow.move(moved, geometry_pore_volume(moved))
+
+    wall = _timed(move)
+    records.append(_record("fluid_move", flow, 1, 1, wall))
+    k = np.full(mesh.n_sides, 1e-12)
+
+    def permeability():
+        k[rng.integers(0, mesh.n_sides, 5)] *= 10.0  # five sides open a little more
+        flow.set_permeability(k)
+
+    flow.advance(dt)
+    for kernel, broken in (("fluid_implicit_moved", False), ("fluid_implicit_broken", True)):
+        if broken:
+            wall = _timed(permeability)
+            records.append(_record("fluid_set_permeability", flow, 1, 1, wall))
+        f0, i0 = flow.factorizations, flow.solver_iterations
+        steps = 10
+        t0 = time.perf_counter()
+        for _ in range(steps):
+            move()
+            if broken:
+                permeability()
+            flow.advance(dt)
+        wall = time.perf_counter() - t0
+        records.append(
+            _record(
+                kernel,
+                flow,
+                1,
+                steps,
+                wall,
+                factorizations=(flow.factorizations - f0) / steps,
+                iterations=(flow.solver_iterations - i0) / steps,
+            )
+        )
+    # remesh: Delaunay of the moved nodes, then the transfer
+    x1 = flow.mesh.points
+    t0 = time.perf_counter()
+    new = geometry.delaunay_mesh(x1)
+    records.append(_record("delaunay_mesh", flow, 1, 1, time.perf_counter() - t0))
+    t0 = time.perf_counter()
+    report = flow.remesh(new, geometry_pore_volume(new), permeability=1e-12)
+    wall = time.perf_counter() - t0
+    records.append(
+        _record("remesh_unchanged", flow, 1, 1, wall, changed=report.changed_triangles[0])
+    )
+    sq = geometry.square_lattice(side, side, 0.5 * h)
+    y0 = sq.position + rng.uniform(-1e-6, 1e-6, sq.position.shape) * h
+    y1 = y0 + rng.uniform(-1e-3, 1e-3, y0.shape) * h
+    old = geometry.delaunay_mesh(y0).moved(y1)
+    new = geometry.delaunay_mesh(y1)
+    square = DarcyFlow(old, WATER, permeability=1e-12, porosity=0.1, pressure=1e6)
+    t0 = time.perf_counter()
+    report = square.remesh(new, 0.1 * new.nodal_areas, permeability=1e-12)
+    wall = time.perf_counter() - t0
+    records.append(
+        _record(
+            "remesh_flipped",
+            square,
+            1,
+            1,
+            wall,
+            changed=report.changed_triangles[0],
+            mass_error=abs(report.stored_after - report.stored_before) / report.stored_before,
+        )
+    )
+    return records
+
+
 def work_precision_records() -> list[dict]:
     """The transient step case's speed-against-error rows as benchmark records."""
     from particle_lattice.verification import darcy_transient_step as case
@@ -179,6 +313,9 @@ def run(quick: bool = False, threads: list[int] | None = None) -> list[dict]:
     records = []
     for n in sizes:
         records += bench_size(n, threads, 0.2 if quick else 1.0)
+    bench_coupling_updates(1_000)  # compile the kernels outside the timings
+    for n in [10_000] if quick else [10_000, 100_000]:
+        records += bench_coupling_updates(n)
     if not quick:
         records += work_precision_records()
     print_table(records)
@@ -218,6 +355,8 @@ def print_table(records: list[dict]) -> None:
             5e7,
             ">",
         ),
+        ("remesh at 1e5 (unchanged) < 0.5 s", find("remesh_unchanged", 1e5), "step_s", 0.5, "<"),
+        ("remesh at 1e5 (half flipped) < 0.5 s", find("remesh_flipped", 1e5), "step_s", 0.5, "<"),
     ]
     for label, rec, key, target, sense in checks:
         if rec is None:

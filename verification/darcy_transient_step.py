@@ -20,7 +20,8 @@ Measured (error = max nodal ``|p - p_exact| / p0``):
    The diagonal scheme is reported only: it is forward Euler with the storage inflated by the
    factor ``1 + dt / dt_explicit``, so at a fixed ratio its error does not shrink with ``h``
    (measured: about 7 % at 0.5); it converges only as ``dt / h^2 -> 0``.
-3. Mass balance of every run: relative error <= 1e-12 (explicit), <= 1e-10 (implicit); the
+3. Mass balance of every run, relative to the mass exchanged
+   (`MassBalance.exchange_relative_error`): <= 1e-12 (explicit), <= 1e-10 (implicit); the
    diagonal scheme's defect is reported (it is not conservative).
 4. Work-precision: error against erfc and wall time for the schemes over spacings and steps
    (report records, a printed table, and in full size the PNG

@@ -27,6 +27,10 @@
    solution: ``sqrt(D T) = 1.35 m``). For Crank-Nicolson the bound and the error are reported
    only: it is A- but not L-stable and rings after the step (overshoot 20-50 %).
 
+Mass balances are relative to the mass exchanged (`MassBalance.exchange_relative_error`; the
+stored mass of water at ``p_ref = 0`` is thousands of times the mass a step moves and would
+hide the defect).
+
 Expected runtime: small about 5 s, full about 60 s.
 """
 

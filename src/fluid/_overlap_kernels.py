@@ -8,10 +8,11 @@ quadrilateral ``a``, midpoint of ``ab``, centroid, midpoint of ``ca`` (docs/flui
 counter-clockwise triangle ``v0 v1 v2`` the quadrilateral of ``v_k`` is the triangle cut by the
 two medians through ``v_{k+1}`` and ``v_{k+2}`` on the side of ``v_k``: a convex polygon, so the
 overlap of two quadrilaterals is found by clipping (Sutherland-Hodgman) with half-planes. For
-a pair of overlapping triangles (old ``T``, new ``U``): ``P = T cap U`` (three clips), then for
-each old quadrilateral ``P_i = P cap Q_i`` (two clips) and each new one ``P_i cap Q'_j`` (two
-more). Triangles present in both meshes with the same three nodes at the same positions
-overlap only themselves, quadrilateral for quadrilateral, and skip the clipping.
+a pair of triangles (old ``T``, new ``U``) that no edge separates: ``P = T cap U`` (three
+clips), then for each old quadrilateral ``P_i = P cap Q_i`` (two clips) and the first two new
+ones ``P_i cap Q'_j`` (two more each); the third new quadrilateral takes the rest of ``P_i``.
+Triangles present in both meshes with the same three nodes at the same positions overlap only
+themselves, quadrilateral for quadrilateral, and skip the clipping.
 """
 
 from __future__ import annotations
@@ -107,6 +108,35 @@ def _quad_clip(px, py, m, vx, vy, lines, k, bx, by, qx, qy):
     s2 = _side_of(lines, j2, vx[k], vy[k])
     m1 = _clip(px, py, m, lines[j1, 0], lines[j1, 1], lines[j1, 2], lines[j1, 3], s1, bx, by)
     return _clip(bx, by, m1, lines[j2, 0], lines[j2, 1], lines[j2, 2], lines[j2, 3], s2, qx, qy)
+
+
+@njit(cache=True)
+def _separated(ax, ay, bx, by):
+    """True when an edge of one counter-clockwise triangle has the other wholly on its outside.
+
+    Two triangles whose interiors meet have no such edge (separating-axis theorem for convex
+    polygons, the edges' normals being the candidate axes); touching along an edge or at a
+    vertex counts as separated (no area in common).
+    """
+    for first in range(2):
+        for k in range(3):
+            k1 = (k + 1) % 3
+            if first == 0:
+                px, py, dx, dy = ax[k], ay[k], ax[k1] - ax[k], ay[k1] - ay[k]
+            else:
+                px, py, dx, dy = bx[k], by[k], bx[k1] - bx[k], by[k1] - by[k]
+            outside = True
+            for j in range(3):
+                if first == 0:
+                    c = dx * (by[j] - py) - dy * (bx[j] - px)
+                else:
+                    c = dx * (ay[j] - py) - dy * (ax[j] - px)
+                if c > 0.0:
+                    outside = False
+                    break
+            if outside:
+                return True
+    return False
 
 
 @njit(cache=True)
@@ -227,6 +257,8 @@ def clipped_pieces(old_pts, old_tri, old_sel, new_pts, new_tri, new_sel):
                     for k in range(3):
                         nvx[k] = new_pts[new_tri[u, k], 0] - x_ref
                         nvy[k] = new_pts[new_tri[u, k], 1] - y_ref
+                    if _separated(ovx, ovy, nvx, nvy):
+                        continue
                     # P = T_old cap T_new: clip the old triangle by the new triangle's edges
                     for k in range(3):
                         tx[k] = ovx[k]
@@ -249,11 +281,16 @@ def clipped_pieces(old_pts, old_tri, old_sel, new_pts, new_tri, new_sel):
                         mo = _quad_clip(px, py, m, ovx, ovy, old_lines, ko, bx, by, ax, ay)
                         if mo < 3 or not _area(ax, ay, mo) > 0.0:
                             continue
+                        rest = _area(ax, ay, mo)
                         for kn in range(3):
-                            mn = _quad_clip(ax, ay, mo, nvx, nvy, new_lines, kn, cx_, cy_, qx, qy)
-                            if mn < 3:
-                                continue
-                            piece = _area(qx, qy, mn)
+                            if kn < 2:
+                                mn = _quad_clip(
+                                    ax, ay, mo, nvx, nvy, new_lines, kn, cx_, cy_, qx, qy
+                                )
+                                piece = _area(qx, qy, mn) if mn >= 3 else 0.0
+                                rest -= max(piece, 0.0)
+                            else:  # the third new quadrilateral holds the rest
+                                piece = rest
                             if not piece > 0.0:
                                 continue
                             if count == old_node.shape[0]:

@@ -13,9 +13,10 @@ coupling's ``set_pore_volume``, ``move`` and ``set_permeability`` every step), i
 conjugate gradients preconditioned with the old factorisation (both matrices are symmetric
 positive definite): a relative change ``eps`` of the storage converges in about
 ``log(1e-13) / log(eps / 4)`` iterations, a change of a few sides' permeability (broken bonds) in
-about as many iterations as sides changed. When the iterations needed pass the bound
-(`Theta.max_reuse_iterations`), the matrix is refactorised. Counters: ``factorizations`` and
-``iterations`` (refinement and conjugate-gradient iterations).
+about as many iterations as sides changed (since the factorisation). When a solve does not
+converge within the bound (`Theta.max_reuse_iterations`), or the previous one needed more than
+half of it and the matrix has changed again, the matrix is refactorised. Counters:
+``factorizations`` and ``iterations`` (refinement and conjugate-gradient iterations).
 """
 
 from __future__ import annotations
@@ -46,6 +47,7 @@ class Solver:
         self._lu_versions = None
         self._lu_matrix = None
         self._lu_floor = 0.0
+        self._last_reuse = 0
         self._last_matrix = None
         self._spectral_key = None
         self._spectral_value = math.inf
@@ -129,13 +131,20 @@ class Solver:
         if self._lu_versions == versions:
             x, _ = self._refine(self._lu_matrix, rhs, self._lu.solve(rhs))
             return x
+        if 2 * self._last_reuse > max_reuse_iterations:
+            # the last solve with these factors needed more than half the bound, and the matrix
+            # has changed again since: refactorise now rather than iterate towards the bound
+            return self._fresh(state, h, theta, storage, rhs, key, versions)
         a = self._csr(self._pattern, self.matrix_data(state, theta, h, storage))
+        it0 = self.iterations
         x, ok = self._pcg(a, rhs, max_reuse_iterations)
+        self._last_reuse = self.iterations - it0
         if ok:
             return x
         return self._fresh(state, h, theta, storage, rhs, key, versions)
 
     def _fresh(self, state, h, theta, storage, rhs, key, versions):
+        self._last_reuse = 0
         self._lu = self.factorize(state, self.matrix_data(state, theta, h, storage))
         self._lu_matrix = self._last_matrix
         self._lu_key, self._lu_versions = key, versions

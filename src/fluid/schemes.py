@@ -270,7 +270,10 @@ class Theta:
     max_reuse_iterations : int
         Liquid: after the matrix changed (pore volume, geometry, permeability) the kept
         factorisation preconditions conjugate gradients; a solve that needs more iterations
-        than this refactorises (>= 1). See `fluid._solver`.
+        than this refactorises (>= 1), and so does the next change after a solve that needed
+        more than half of it. Each iteration costs about one triangular solve; a SuperLU
+        factorisation costs 30-45 of them at 1e4-1e5 nodes on the 2-core development machine,
+        hence the default 20. See `fluid._solver`.
     max_substeps : int
         Refuse a call that needs more substeps than this (>= 1).
     """
@@ -279,7 +282,7 @@ class Theta:
     max_step: float | None = None
     newton_tol: float = 1e-12
     max_newton: int = 40
-    max_reuse_iterations: int = 10
+    max_reuse_iterations: int = 20
     max_substeps: int = MAX_SUBSTEPS
 
     def __post_init__(self):
