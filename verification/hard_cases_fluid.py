@@ -27,6 +27,10 @@
    solution: ``sqrt(D T) = 1.35 m``). For Crank-Nicolson the bound and the error are reported
    only: it is A- but not L-stable and rings after the step (overshoot 20-50 %).
 
+Mass balances are relative to the mass exchanged (`MassBalance.exchange_relative_error`; the
+stored mass of water at ``p_ref = 0`` is thousands of times the mass a step moves and would
+hide the defect).
+
 Expected runtime: small about 5 s, full about 60 s.
 """
 
@@ -122,7 +126,7 @@ def fracture_contrast(size: str) -> list[Record]:
                     CASE,
                     params,
                     "fracture 1e8, BE: relative mass balance error",
-                    report.balance.relative_error,
+                    report.balance.exchange_relative_error,
                     FRACTURE_BALANCE_TOL,
                     t["wall_s"],
                 ),
@@ -149,7 +153,7 @@ def fracture_contrast(size: str) -> list[Record]:
                     CASE,
                     params,
                     "fracture 1e8, CN: relative mass balance error",
-                    report.balance.relative_error,
+                    report.balance.exchange_relative_error,
                     FRACTURE_BALANCE_TOL,
                     t["wall_s"],
                 ),
@@ -199,7 +203,7 @@ def gas_borehole(size: str) -> list[Record]:
                 report = flow.advance(dt)
                 newton += report.newton_iterations
                 substeps += report.substeps
-                worst = max(worst, report.balance.relative_error)
+                worst = max(worst, report.balance.exchange_relative_error)
                 low, high = min(low, flow.pressure.min()), max(high, flow.pressure.max())
         results[name] = flow.pressure.copy()
         params = {
@@ -324,7 +328,7 @@ def water_fracture(size: str) -> list[Record]:
                 CASE,
                 params,
                 f"1 mm fracture, {name}: relative mass balance error",
-                report.balance.relative_error,
+                report.balance.exchange_relative_error,
                 tol_mass,
                 t["wall_s"],
             ),
