@@ -1,4 +1,4 @@
-"""Case ``hard_cases_fluid``: stiff and strongly nonlinear flows, each with the scheme for it.
+"""Case ``hard_cases_fluid``: stiff and nonlinear flows, each with the scheme for it, and a remesh.
 
 1. *Fracture in tight rock, permeability contrast 1e8.* Triangular lattice, 1 m x 1 m
    (spacing 0.05 m small, 0.02 m full); rock ``k = 1e-18 m^2``, a fracture of sides along the
@@ -26,6 +26,17 @@
    mass balance (1e-12 explicit, 1e-10 implicit), max error against ``erfc`` (the half-space
    solution: ``sqrt(D T) = 1.35 m``). For Crank-Nicolson the bound and the error are reported
    only: it is A- but not L-stable and rings after the step (overshoot 20-50 %).
+
+4. *Remeshing water (B = 2.2 GPa) in a square lattice.* The centres of a square lattice (spacing
+   0.05 m; 40 x 40 small, 120 x 120 full) are cocircular in fours, so a motion of 1e-3 spacings
+   flips about half the diagonals of the Delaunay mesh. The flow (porosity 0.1) is moved with
+   the nodes, then remeshed onto the Delaunay mesh of the moved centres (`DarcyFlow.remesh`,
+   the overlap transfer of `fluid.transfer`). Checked: a uniform 10 MPa stays uniform (relative
+   density within 128 eps), the mass books agree before and after (change of the balance
+   error within 64 eps of the stored mass). Reported: keeping each node's mass instead (the
+   pressure from the new cell volume) makes the pressure jump by hundreds of MPa; for a linear
+   pressure field the transfer's deviation from the field, relative to the pressure drop over
+   one spacing (the remap's smoothing, first order in the spacing).
 
 Mass balances are relative to the mass exchanged (`MassBalance.exchange_relative_error`; the
 stored mass of water at ``p_ref = 0`` is thousands of times the mass a step moves and would
@@ -345,9 +356,87 @@ def water_fracture(size: str) -> list[Record]:
     return records
 
 
+def remesh_transfer(size: str) -> list[Record]:
+    """Case 4: remeshing water in a square lattice whose diagonals flip."""
+    h = 0.05
+    n = 40 if size == "small" else 120
+    rng = np.random.default_rng(11)
+    pk = geometry.square_lattice(n, n, 0.5 * h)
+    x0 = pk.position + rng.uniform(-1e-6, 1e-6, pk.position.shape) * h
+    x1 = x0 + rng.uniform(-1e-3, 1e-3, x0.shape) * h
+    old = geometry.delaunay_mesh(x0).moved(x1)
+    new = geometry.delaunay_mesh(x1)
+    eps = np.finfo(float).eps
+    p0, porosity = 1e7, 0.1
+    records = []
+    with timed() as t:
+        flow = DarcyFlow(old, WATER, permeability=1e-15, porosity=porosity, pressure=p0)
+        before = flow.balance()
+        report = flow.remesh(new, porosity * new.nodal_areas, permeability=1e-15)
+        after = flow.balance()
+    r = WATER.relative_density(flow.pressure)
+    params = {
+        "n_nodes": new.n_nodes,
+        "changed_triangles": report.changed_triangles[0],
+        "n_triangles": old.n_triangles,
+        "overlapping_pairs": report.overlapping_pairs,
+    }
+    records.append(
+        Record(
+            CASE,
+            params,
+            "remesh, uniform 10 MPa: max |rho/rho0 - 1| / eps",
+            float(np.max(np.abs(r / WATER.relative_density(p0) - 1)) / eps),
+            128.0,
+            t["wall_s"],
+        )
+    )
+    records.append(
+        Record(
+            CASE,
+            params,
+            "remesh: |change of balance error| / (eps stored)",
+            abs(after.error - before.error) / (eps * after.stored),
+            64.0,
+            t["wall_s"],
+        )
+    )
+    naive = p0 + WATER.bulk_modulus * (1 + p0 / WATER.bulk_modulus) * (
+        old.nodal_areas / new.nodal_areas - 1
+    )
+    records.append(
+        Record(
+            CASE,
+            params,
+            "remesh, keeping each node's mass instead: max |dp| [MPa] (report)",
+            float(np.max(np.abs(naive - p0)) / 1e6),
+            None,
+            0.0,
+        )
+    )
+    grad = 1e7  # [Pa/m]
+    linear = p0 + grad * (x1[:, 0] - x1[:, 0].mean())
+    flow = DarcyFlow(old, WATER, permeability=1e-15, porosity=porosity, pressure=linear)
+    flow.remesh(new, porosity * new.nodal_areas, permeability=1e-15)
+    inner = new.node_in_mesh & ~np.isin(np.arange(new.n_nodes), new.boundary_nodes)
+    records.append(
+        Record(
+            CASE,
+            params,
+            "remesh, linear field: max |p - p_lin| / (grad h) inside (report)",
+            float(np.max(np.abs(flow.pressure - linear)[inner]) / (grad * h)),
+            None,
+            0.0,
+        )
+    )
+    return records
+
+
 def run(size: str = "full") -> list[Record]:
-    """Run the three hard cases."""
-    return fracture_contrast(size) + gas_borehole(size) + water_fracture(size)
+    """Run the four hard cases."""
+    return (
+        fracture_contrast(size) + gas_borehole(size) + water_fracture(size) + remesh_transfer(size)
+    )
 
 
 if __name__ == "__main__":

@@ -20,8 +20,10 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-#: Polygon capacity of the clipping buffers (a triangle clipped by 7 half-planes has <= 10).
-_CAP = 16
+#: Polygon capacity of the clipping buffers. A convex polygon cut by a line gains at most one
+#: vertex, so a triangle clipped by 7 half-planes has at most 10; round-off on a polygon with
+#: vertices on the line can add a few more, and `_clip` never writes past the buffer.
+_CAP = 32
 
 
 @njit(cache=True)
@@ -54,7 +56,10 @@ def _clip(px, py, m, ax, ay, dx, dy, sgn, qx, qy):
     k = 0
     if m == 0:
         return 0
+    cap = qx.shape[0] - 1
     for i in range(m):
+        if k >= cap:  # degenerate by round-off: the sliver lost is below the clip's precision
+            break
         j = i + 1 if i + 1 < m else 0
         si = sgn * (dx * (py[i] - ay) - dy * (px[i] - ax))
         sj = sgn * (dx * (py[j] - ay) - dy * (px[j] - ax))

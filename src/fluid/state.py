@@ -339,8 +339,9 @@ class FlowState:
         new_free = roles == FREE
         m_new = result.mass.copy()
         added = 0.0
+        csr = _neighbour_csr(mesh)
         if new_pore_space == "fill":
-            fill = self._fill_new_pore_space(mesh, vol, result, active)
+            fill = self._fill_new_pore_space(mesh, csr, vol, result, active)
             added = float(np.sum(fill[new_free]))
             m_new += fill
         bad = new_free & ~(m_new > 0)
@@ -360,7 +361,6 @@ class FlowState:
         rho = self.fluid.density
         stored_before = rho * sum(self.content())
         weights = stiffness_weights(mesh)
-        csr = _neighbour_csr(mesh)
         operator = _operator_from(mesh, k_tri / self.fluid.viscosity, self.thickness, weights, csr)
         # commit
         self.mesh, self._weights, self._csr, self._k_tri, self.operator = (
@@ -379,7 +379,7 @@ class FlowState:
             self.versions[key] += 1
         return result.report(rho, stored_before, rho * sum(self.content()), rho * added)
 
-    def _fill_new_pore_space(self, mesh, vol, result, active) -> np.ndarray:
+    def _fill_new_pore_space(self, mesh, csr, vol, result, active) -> np.ndarray:
         """Fluid [m^3 at reference density] for the part of each new cell no old cell covered.
 
         At the node's pressure before the remesh; a node that joins the mesh takes the mean
@@ -391,9 +391,9 @@ class FlowState:
         frac[inside] = 1.0 - result.covered_new_area[inside] / area[inside]
         frac[frac <= 1e-12] = 0.0  # round-off of the clipped areas
         p_fill = self.pressure.copy()
-        for a in result.nodes_joined:  # joining nodes only: rare, a short loop
-            s = mesh.sides
-            nbrs = np.concatenate([s[s[:, 0] == a, 1], s[s[:, 1] == a, 0]])
+        indptr, neighbours, _ = csr
+        for a in result.nodes_joined:  # joining nodes only: rare, a loop over their neighbours
+            nbrs = neighbours[indptr[a] : indptr[a + 1]]
             nbrs = nbrs[active[nbrs]]
             if nbrs.size:
                 p_fill[a] = float(np.mean(self.pressure[nbrs]))
