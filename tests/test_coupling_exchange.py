@@ -169,20 +169,6 @@ def test_seed_form_is_the_full_form_times_solid_fraction():
         ex.pressure_forces(mesh, p, pb, T, form="half")
 
 
-def test_bond_sides_match_brute_force():
-    pk, mesh = lattice_mesh(7, 6)
-    pairs = geometry.find_bonds(pk)
-    rng = np.random.default_rng(3)
-    extra = np.array([[0, pk.n - 1], [3, 40]])  # not sides
-    all_pairs = np.vstack([pairs, extra])[rng.permutation(pairs.shape[0] + 2)]
-    flip = rng.random(all_pairs.shape[0]) < 0.5
-    all_pairs[flip] = all_pairs[flip][:, ::-1]
-    idx = ex.bond_sides(mesh, all_pairs[:, 0], all_pairs[:, 1])
-    lookup = {tuple(s): k for k, s in enumerate(mesh.sides.tolist())}
-    expected = [lookup.get(tuple(sorted(p)), -1) for p in all_pairs.tolist()]
-    assert idx.tolist() == expected
-
-
 def test_side_permeability_intact_crack_residual_cap_and_joint():
     pk, mesh = lattice_mesh(6, 5)
     law = ex.PermeabilityLaw(1e-18, residual_aperture=1e-5, max_permeability=1e-9)
@@ -338,3 +324,20 @@ def test_pressure_force_kernel_matches_the_numpy_reference(parallel, seed):
     )  # fmt: skip
     ref = _reference_pressure_forces(mesh, p, pb, T)
     assert np.allclose(out, ref, rtol=0, atol=1e-12 * np.abs(ref).max())
+
+
+def test_face_pressures_override_prescribed_and_ambient_by_owner_node():
+    pk, mesh = lattice_mesh(6, 5)
+    p = np.arange(mesh.n_nodes, dtype=float)
+    pres = np.zeros(mesh.n_nodes, dtype=bool)
+    pres[mesh.boundary_nodes[:3]] = True
+    owner = mesh.boundary_nodes[2:5]
+    pb = ex.boundary_face_pressure(mesh, p, pres, ambient=-1.0, faces=[(owner, 7e6)])
+    nodes = mesh.boundary_face_nodes
+    assert np.all(pb[np.isin(nodes, owner)] == 7e6)
+    first = np.isin(nodes, mesh.boundary_nodes[:2])
+    assert np.all(pb[first] == p[nodes[first]])
+    rest = ~np.isin(nodes, mesh.boundary_nodes[:5])
+    assert np.all(pb[rest] == -1.0)
+    with pytest.raises(ValueError, match="face pressure must be finite"):
+        ex.boundary_face_pressure(mesh, p, faces=[(owner, np.inf)])

@@ -4,7 +4,7 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from particle_lattice.coupling.triggers import AtTimes, Every, Never, OnEvent
+from particle_lattice.coupling.triggers import TIME_TOLERANCE, AtTimes, Every, Never, OnEvent
 
 
 @given(period=st.integers(1, 50), phase=st.integers(0, 30), start=st.integers(0, 200))
@@ -31,7 +31,7 @@ def test_at_times_fires_at_the_first_step_reaching_each_time_and_only_there(time
         step = nxt
         assert trig.fires(step, step * dt, dt)
         fired.append(step)
-    eps = 1e-9 * dt
+    eps = TIME_TOLERANCE * dt
     # every time is reached by exactly one fired step, the first whose end passes it
     for t in times:
         owners = [s for s in fired if (s - 1) * dt + eps < t <= s * dt + eps]

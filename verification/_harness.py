@@ -29,6 +29,9 @@ CASE_MODULES: tuple[str, ...] = (
     "brazilian_disc",
     "uniaxial_compression",
     "energy_balance",
+    "terzaghi",
+    "coupled_balance",
+    "lame_borehole",
 )
 
 

@@ -6,11 +6,13 @@ the solid hands over positions, radii and bond states, the fluid hands back noda
 
 Laws (docs/coupling.md, docs/design.md, coupling):
 
-- **Solid volume of a dual cell**: the disk sectors inside the mesh,
-  ``V_s,a = t sum_{T ni a} theta_a,T r_a^2 / 2`` with ``theta_a,T`` the interior angle of
-  triangle ``T`` at ``a``: a full disk for an interior node (the angles add up to 2 pi), the part
-  inside the mesh for a boundary node. Grains are incompressible (Biot alpha = 1): ``V_s`` is
-  fixed while the mesh keeps its topology, so ``dV_p = dV_cell``.
+- **Solid volume of a dual cell**: the solid of a triangle is the three disk sectors inside it,
+  ``S_T = t sum_{v in T} theta_v,T r_v^2 / 2`` (``theta_v,T`` its interior angle at ``v``), and
+  each of its three nodes takes a third, as it takes a third of the area:
+  ``V_s,a = sum_{T ni a} S_T / 3``. A cell's porosity is then the area-weighted mean of its
+  triangles' (each in (0, 1) for touching disks), whatever the shape of the triangles.
+  Grains are incompressible (Biot alpha = 1): ``V_s`` is fixed while the mesh keeps its
+  topology, so ``dV_p = dV_cell``.
 - **Pore volume and porosity**: ``V_p = V_cell - V_s`` with ``V_cell = t A_a`` (the barycentric
   dual-cell area), ``phi = 1 - V_s / V_cell``; a cell whose porosity leaves (0, 1) is an error
   naming the node.
@@ -45,7 +47,6 @@ from . import _kernels
 __all__ = [
     "PermeabilityLaw",
     "area_gradients",
-    "bond_sides",
     "boundary_face_pressure",
     "pore_volume",
     "porosity",
@@ -53,31 +54,17 @@ __all__ = [
     "side_apertures",
     "side_permeability",
     "solid_volume",
-    "triangle_angles",
     "undrained_eigenvalue",
     "undrained_stiffness",
     "volume_gradient_matrix",
 ]
 
 
-def triangle_angles(mesh: TriangleMesh) -> np.ndarray:
-    """Interior angle of every triangle at each of its vertices [rad], shape (n_triangles, 3)."""
-    pts, tri = mesh.points, mesh.triangles
-    p0, p1, p2 = pts[tri[:, 0]], pts[tri[:, 1]], pts[tri[:, 2]]
-    out = np.empty(tri.shape)
-    for k, (a, b, c) in enumerate(((p0, p1, p2), (p1, p2, p0), (p2, p0, p1))):
-        u, v = b - a, c - a
-        cross = u[:, 0] * v[:, 1] - u[:, 1] * v[:, 0]
-        dot = np.einsum("ij,ij->i", u, v)
-        out[:, k] = np.arctan2(np.abs(cross), dot)
-    return out
-
-
 def solid_volume(mesh: TriangleMesh, radius, thickness: float) -> np.ndarray:
-    """Solid volume of each dual cell: the disk sectors inside the mesh [m^3], shape (n_nodes,).
+    """Solid volume of each dual cell [m^3], shape (n_nodes,): a third of each triangle's solid.
 
-    ``V_s,a = t sum_T theta_a,T r_a^2 / 2`` (see the module docstring); zero for a node in no
-    triangle.
+    ``V_s,a = sum_{T ni a} S_T / 3`` with ``S_T = t sum_{v in T} theta_v,T r_v^2 / 2`` the disk
+    sectors inside triangle ``T`` (module docstring); zero for a node in no triangle.
 
     Parameters
     ----------
@@ -91,10 +78,10 @@ def solid_volume(mesh: TriangleMesh, radius, thickness: float) -> np.ndarray:
     if np.any(r <= 0):
         raise ValueError(f"radius must be > 0 [m], got min {r.min()!r}")
     _check_positive("thickness", thickness, "[m]")
-    theta = triangle_angles(mesh)
-    sector = 0.5 * theta * r[mesh.triangles] ** 2
+    theta = mesh.triangle_angles
+    solid_t = 0.5 * np.sum(theta * r[mesh.triangles] ** 2, axis=1)  # per unit thickness
     return float(thickness) * np.bincount(
-        mesh.triangles.ravel(), weights=sector.ravel(), minlength=mesh.n_nodes
+        mesh.triangles.ravel(), weights=np.repeat(solid_t / 3.0, 3), minlength=mesh.n_nodes
     )
 
 
@@ -140,33 +127,6 @@ def porosity(mesh: TriangleMesh, solid_volume, thickness: float) -> np.ndarray:
     with np.errstate(invalid="ignore", divide="ignore"):
         phi = np.where(mesh.node_in_mesh, vp / vcell, np.nan)
     return phi
-
-
-def bond_sides(mesh: TriangleMesh, bond_i, bond_j) -> np.ndarray:
-    """Side index of every bond ``(i, j)`` in the mesh, -1 where the pair is not a side.
-
-    Parameters
-    ----------
-    bond_i, bond_j : array_like, shape (n_bonds,)
-        Particle indices of the bonds (either order within a pair).
-
-    Returns
-    -------
-    ndarray, shape (n_bonds,), int64
-    """
-    i = np.asarray(bond_i, dtype=np.int64)
-    j = np.asarray(bond_j, dtype=np.int64)
-    if i.shape != j.shape or i.ndim != 1:
-        raise ValueError(f"bond_i and bond_j must be 1-D of equal length, got {i.shape}, {j.shape}")
-    n = mesh.n_nodes
-    if i.size and (min(i.min(), j.min()) < 0 or max(i.max(), j.max()) >= n):
-        raise ValueError(f"bond particle indices must be in [0, {n})")
-    keys = np.minimum(i, j) * n + np.maximum(i, j)
-    side_keys = mesh.sides[:, 0] * n + mesh.sides[:, 1]  # sorted: sides are sorted by (i, j)
-    pos = np.searchsorted(side_keys, keys)
-    pos_c = np.minimum(pos, max(side_keys.size - 1, 0))
-    found = (pos < side_keys.size) & (side_keys[pos_c] == keys) if side_keys.size else pos < 0
-    return np.where(found, pos, -1).astype(np.int64)
 
 
 def side_apertures(mesh: TriangleMesh, radius) -> np.ndarray:
@@ -288,13 +248,19 @@ def side_permeability(
 
 
 def boundary_face_pressure(
-    mesh: TriangleMesh, pressure, prescribed=None, ambient: float = 0.0
+    mesh: TriangleMesh, pressure, prescribed=None, ambient: float = 0.0, faces=()
 ) -> np.ndarray:
     """Pressure on every boundary face [Pa], shape (n_boundary_faces,).
 
-    A boundary face of a node with a prescribed pressure (a borehole, a drained surface) is at
-    that node's pressure; every other boundary face is at the ``ambient`` pressure (a free
-    surface, or the skin of an undrained boundary, against which the fluid pushes).
+    In order of precedence, a boundary face (half a boundary side, owned by one node) is at
+
+    1. the pressure of a ``faces`` entry naming its node: ``(nodes, value)`` pairs with
+       ``nodes`` an index array and ``value`` [Pa] (a borehole or a fluid-filled crack outside
+       the mesh, whose pressure acts on the wall and need not enter the rock);
+    2. its node's pressure where the node has a prescribed pressure (``prescribed``: a drained
+       surface, or a borehole whose fluid enters the rock);
+    3. the ``ambient`` pressure otherwise (a free surface, or the skin of an undrained
+       boundary against which the fluid pushes).
 
     Parameters
     ----------
@@ -304,6 +270,8 @@ def boundary_face_pressure(
         Nodes with a prescribed pressure.
     ambient : float
         [Pa], finite.
+    faces : sequence of (array_like of int, float)
+        Face pressures by owner node (later entries win).
     """
     p = _nodal(mesh, pressure, "pressure")
     if not np.isfinite(ambient):
@@ -316,6 +284,12 @@ def boundary_face_pressure(
             raise ValueError(f"prescribed must have shape ({mesh.n_nodes},), got {pres.shape}")
         sel = pres[nodes]
         out[sel] = p[nodes[sel]]
+    for owner, value in faces:
+        if not np.isfinite(value):
+            raise ValueError(f"face pressure must be finite [Pa], got {value!r}")
+        mask = np.zeros(mesh.n_nodes, dtype=bool)
+        mask[np.asarray(owner, dtype=np.int64)] = True
+        out[mask[nodes]] = float(value)
     return out
 
 

@@ -19,6 +19,7 @@ next in one call. The splitting is first order in the coupling interval (docs/co
 
 from __future__ import annotations
 
+import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
@@ -28,9 +29,53 @@ from particle_lattice import fluid as fl
 from particle_lattice import geometry, solid
 
 from . import exchange as ex
-from .triggers import NEVER, Every, Trigger
+from .triggers import NEVER, TIME_TOLERANCE, Every, Trigger
 
-__all__ = ["PoreFluid", "RemeshPolicy", "Simulation", "SimulationView"]
+#: The smallest angle of the fluid mesh is checked again after the particles have moved this many
+#: smallest radii since the last check (the angles cannot change without relative motion).
+ANGLE_CHECK_MOTION = 0.05
+
+__all__ = ["FacePressure", "PoreFluid", "RemeshPolicy", "Simulation", "SimulationView"]
+
+
+@dataclass(frozen=True)
+class FacePressure:
+    """Pressure on the mesh-boundary faces of a set of particles: a borehole or crack wall.
+
+    The fluid in a hole (or in a crack left out of the mesh) pushes on the boundary faces of
+    the wall particles' dual cells without entering the rock; to let it enter as well, give
+    the same nodes a `fluid.PressureBC` (docs/coupling.md, pressure forces).
+
+    Parameters
+    ----------
+    nodes : array_like of int
+        Particles (mesh nodes) whose boundary faces carry the pressure.
+    pressure : float or callable
+        [Pa]: a constant, or ``f(t) -> float`` (e.g. `fluid.BoreholePressure`).
+    """
+
+    nodes: np.ndarray
+    pressure: float | Callable[[float], float]
+
+    def __post_init__(self):
+        nodes = np.unique(np.asarray(self.nodes).ravel())
+        if nodes.size == 0 or not np.issubdtype(nodes.dtype, np.integer) or nodes.min() < 0:
+            raise ValueError(
+                f"FacePressure.nodes must be non-negative integer indices (at least one), "
+                f"got {self.nodes!r}"
+            )
+        object.__setattr__(self, "nodes", nodes.astype(np.int64))
+        if not callable(self.pressure) and not np.isfinite(self.pressure):
+            raise ValueError(
+                f"FacePressure.pressure must be finite or callable, got {self.pressure!r}"
+            )
+
+    def value(self, t: float) -> float:
+        """Pressure at time ``t`` [Pa]."""
+        v = float(self.pressure(t)) if callable(self.pressure) else float(self.pressure)
+        if not np.isfinite(v):
+            raise ValueError(f"FacePressure.pressure({t!r}) = {v!r} is not finite")
+        return v
 
 
 @dataclass(frozen=True)
@@ -100,6 +145,18 @@ class PoreFluid:
         current as the contact forces, and the undrained stiffness is integrated stably).
     joint_aperture : array_like (n_bonds,) or None
         Initial hydraulic aperture [m] of the bonds that lie on joints (NaN elsewhere).
+    mesh : geometry.TriangleMesh or None
+        The initial fluid mesh (nodes = particles, in the model's order); ``None`` builds the
+        Delaunay mesh of the particle centres (`max_side_factor`, `bonded_mesh`). A given mesh
+        serves lattices whose Delaunay triangulation is degenerate (a square lattice, where a
+        consistent choice of diagonals keeps the dual cells equal); rebuilds are Delaunay.
+    face_pressures : sequence of FacePressure
+        Pressures on boundary faces by owner particle (boreholes, cracks outside the mesh);
+        they take precedence over prescribed and ambient pressures.
+    bonded_mesh : bool
+        Keep only the triangles whose three sides are bonds (`geometry.delaunay_mesh` with
+        ``bonds``): the triangles across separated bonds of a pre-cut crack are left out, so
+        the crack is a slit in the fluid mesh whose faces carry a `FacePressure`.
     """
 
     fluid: fl.Liquid | fl.IdealGas
@@ -114,6 +171,9 @@ class PoreFluid:
     remesh: RemeshPolicy = field(default_factory=RemeshPolicy)
     coupling_interval: int = 1
     joint_aperture: np.ndarray | None = None
+    face_pressures: tuple = ()
+    bonded_mesh: bool = False
+    mesh: geometry.TriangleMesh | None = None
 
     def __post_init__(self):
         if not isinstance(self.fluid, fl.Liquid | fl.IdealGas):
@@ -133,6 +193,10 @@ class PoreFluid:
             raise ValueError(f"PoreFluid.coupling_interval must be an integer >= 1, got {n!r}")
         object.__setattr__(self, "pressure_bcs", tuple(self.pressure_bcs))
         object.__setattr__(self, "inflow_bcs", tuple(self.inflow_bcs))
+        object.__setattr__(self, "face_pressures", tuple(self.face_pressures))
+        for fp in self.face_pressures:
+            if not isinstance(fp, FacePressure):
+                raise ValueError(f"PoreFluid.face_pressures must hold FacePressure, got {fp!r}")
 
 
 @dataclass(frozen=True)
@@ -177,14 +241,20 @@ class Simulation:
     external_force : array_like (n, 2) or None
         Loads on the particles besides the fluid [N], held constant (e.g. a platen load).
 
-    The solid's time step must respect the coupled stable limit (the undrained stiffness of
-    the fluid is added to the solid's bound, `coupling.exchange.undrained_eigenvalue`); a step
-    above it is refused with `solid.UnstableTimeStep` naming the limit. `auto_time_step` sets
-    the default fraction of the coupled limit instead.
+    time_step : float or None
+        The solid's step [s]. With a pore fluid, ``None`` sets 0.9 of the coupled stable limit
+        (the undrained stiffness of the fluid added to the solid's bound,
+        `coupling.exchange.undrained_eigenvalue`; `auto_time_step`), and a given step above
+        that limit is refused with `solid.UnstableTimeStep` naming it. Without a fluid,
+        ``None`` keeps the model's step.
     """
 
     def __init__(
-        self, model: solid.LatticeModel, pore_fluid: PoreFluid | None = None, external_force=None
+        self,
+        model: solid.LatticeModel,
+        pore_fluid: PoreFluid | None = None,
+        external_force=None,
+        time_step: float | None = None,
     ):
         if not isinstance(model, solid.LatticeModel):
             raise ValueError(f"model must be a solid.LatticeModel, got {type(model).__name__}")
@@ -200,8 +270,19 @@ class Simulation:
         self.external_force = f
         self.link: _FluidLink | None = None
         if pore_fluid is not None:
+            if model.thickness is None:
+                raise ValueError(
+                    "a pore fluid needs the model's thickness: build the model with "
+                    "LatticeModel.from_packing or LatticeModel(..., thickness=t)"
+                )
             self.link = _FluidLink(model, pore_fluid)
-            self.link.check_time_step(model)
+            if time_step is None:
+                self.auto_time_step()
+            else:
+                self.link.update_stiffness(model)
+                model.set_time_step(time_step)
+        elif time_step is not None:
+            model.set_time_step(time_step)
         self._apply_forces()
 
     # --- configuration ----------------------------------------------------------------------
@@ -222,11 +303,13 @@ class Simulation:
         self._apply_forces()
 
     def auto_time_step(self, safety: float = solid.DEFAULT_SAFETY) -> float:
-        """Set the solid's step to ``safety`` times the coupled stable limit; return it [s]."""
-        if not (0 < safety <= 1):
+        """Set the solid's step to ``safety`` times the (coupled) stable limit; return it [s]."""
+        if not (np.isfinite(safety) and 0 < safety <= 1):
             raise ValueError(f"safety must be in (0, 1], got {safety!r}")
         if self.link is not None:
-            self.link.update_stiffness(self.model, lower_step=True)
+            # lower the step below any coupled limit first, then give the model the stiffness
+            self.model.set_time_step(1e-6 * self.model.stable_time_step())
+            self.link.update_stiffness(self.model)
         dt = safety * self.model.stable_time_step()
         self.model.set_time_step(dt)
         return dt
@@ -282,7 +365,7 @@ class Simulation:
         if not np.isfinite(until):
             raise ValueError(f"until must be a finite time [s], got {until!r}")
         remaining = (until - self.time) / self.model.time_step
-        return self.step + max(0, int(np.ceil(remaining - 1e-9)))
+        return self.step + max(0, int(np.ceil(remaining - TIME_TOLERANCE)))
 
     def _next_stop(self) -> int:
         dt = self.model.time_step
@@ -316,11 +399,19 @@ class _FluidLink:
         p = model.particles
         self.thickness = float(model.thickness)
         self.remeshes = 0
+        self.timings = {"solid_to_fluid": 0.0, "fluid": 0.0, "fluid_to_solid": 0.0, "remesh": 0.0}
         self.r_min = float(p.radius.min())
-        self.mesh = self._build_mesh(p.position, p.radius)
+        if spec.mesh is None:
+            self.mesh = self._build_mesh(p.position, p.radius, model)
+        else:
+            if spec.mesh.n_nodes != p.n:
+                raise ValueError(
+                    f"PoreFluid.mesh has {spec.mesh.n_nodes} nodes, the model {p.n} particles"
+                )
+            self.mesh = spec.mesh.moved(p.position)
         self.solid_volume = ex.solid_volume(self.mesh, p.radius, self.thickness)
         vp = ex.pore_volume(self.mesh, self.solid_volume, self.thickness)
-        self.bond_side = ex.bond_sides(self.mesh, model.bonds.i, model.bonds.j)
+        self.bond_side = self.mesh.side_index(np.column_stack([model.bonds.i, model.bonds.j]))
         self.flow = fl.DarcyFlow(
             self.mesh,
             spec.fluid,
@@ -335,35 +426,56 @@ class _FluidLink:
         )
         self.prescribed = self.flow.node_roles == 2
         self.reference = p.position.copy()
+        self._angle_reference = p.position.copy()
         self.force = np.zeros((p.n, 2))
         self.work_on_solid = 0.0  # sum F . dx over the coupling intervals [J]
         self.work_pdv = 0.0  # sum p dV_p of the undrained volume changes [J]
         self._x_prev = p.position.copy()
         self._vp_prev = vp
         self.update_forces()
-        self.update_stiffness(model)
 
     # the pieces of one exchange -----------------------------------------------------------
     def exchange(self, model: solid.LatticeModel, n_steps: int) -> None:
-        """Solid to fluid, fluid over ``n_steps`` steps, fluid to solid."""
+        """Solid to fluid, fluid over ``n_steps`` steps, fluid to solid.
+
+        Wall time of each part accumulates in ``timings`` [s] (``solid_to_fluid``, ``fluid``,
+        ``fluid_to_solid``, ``remesh``).
+        """
+        t0 = time.perf_counter()
         x = model.particles.position
         self.work_on_solid += float(np.sum(self.force * (x - self._x_prev)))
         self._x_prev = x.copy()
         if self._must_remesh(x):
+            t_r = time.perf_counter()
             self._remesh(model)
+            self.timings["remesh"] += time.perf_counter() - t_r
         vp = ex.pore_volume(self.mesh, self.solid_volume, self.thickness)
         p_before = self.flow.pressure.copy()
         self.flow.move(self.mesh, pore_volume=vp, permeability=self._permeability(model))
         p_after = self.flow.pressure
         self.work_pdv += float(np.sum(0.5 * (p_before + p_after) * (vp - self._vp_prev)))
         self._vp_prev = vp
+        t1 = time.perf_counter()
         self.flow.advance(n_steps * model.time_step)
+        t2 = time.perf_counter()
         self.update_forces()
+        t3 = time.perf_counter()
+        self.timings["solid_to_fluid"] += t1 - t0
+        self.timings["fluid"] += t2 - t1
+        self.timings["fluid_to_solid"] += t3 - t2
+
+    def porosity(self) -> np.ndarray:
+        """Current nodal porosity [-] (NaN on nodes in no triangle)."""
+        return ex.porosity(self.mesh, self.solid_volume, self.thickness)
 
     def update_forces(self) -> None:
         """Pressure forces at the current pressures on the current mesh."""
         p = self.flow.pressure
-        pb = ex.boundary_face_pressure(self.mesh, p, self.prescribed, self.spec.ambient_pressure)
+        t = self.flow.time
+        faces = [(fp.nodes, fp.value(t)) for fp in self.spec.face_pressures]
+        pb = ex.boundary_face_pressure(
+            self.mesh, p, self.prescribed, self.spec.ambient_pressure, faces
+        )
         phi = None
         if self.spec.traction == "seed":
             phi = ex.porosity(self.mesh, self.solid_volume, self.thickness)
@@ -371,28 +483,37 @@ class _FluidLink:
             self.mesh, p, pb, self.thickness, form=self.spec.traction, porosity_nodes=phi
         )
 
-    def update_stiffness(self, model: solid.LatticeModel, lower_step: bool = False) -> None:
-        """Give the model the fluid's undrained stiffness for its stable step."""
+    def update_stiffness(self, model: solid.LatticeModel) -> None:
+        """Give the model the fluid's undrained stiffness for its stable step.
+
+        Raises `solid.UnstableTimeStep` (from the model) when the current step exceeds the
+        coupled limit.
+        """
         p = self.flow.pressure
         bulk = self.spec.fluid.bulk_modulus_at(p)
         vp = self.flow.pore_volume
         lam = ex.undrained_eigenvalue(self.mesh, vp, bulk, model.particles.mass, self.thickness)
-        model.set_extra_stiffness(np.full(model.particles.n, lam), lower_step=lower_step)
-
-    def check_time_step(self, model: solid.LatticeModel) -> None:
-        """Refuse a solid step above the coupled limit (done by the model's own check)."""
-        limit = model.stable_time_step()
-        if model.time_step > limit:
+        try:
+            model.set_extra_stiffness(lam)
+        except solid.UnstableTimeStep as exc:
             raise solid.UnstableTimeStep(
-                f"time_step {model.time_step:.6g} s exceeds the coupled stable limit {limit:.6g} s "
-                "(solid plus the undrained stiffness of the pore fluid); use "
-                "Simulation.auto_time_step() or a smaller step"
-            )
+                f"{exc} (the extra stiffness is the undrained stiffness of the pore fluid, "
+                f"{lam:.4g} 1/s^2; Simulation(time_step=None) takes 0.9 of the coupled limit)",
+                exc.time_step,
+                exc.limit,
+            ) from None
 
     # helpers --------------------------------------------------------------------------------
-    def _build_mesh(self, position, radius) -> geometry.TriangleMesh:
+    def _build_mesh(self, position, radius, model) -> geometry.TriangleMesh:
+        bonds = None
+        if self.spec.bonded_mesh:
+            b = model.bonds
+            keep = b.state != solid.SEPARATED
+            bonds = np.column_stack([b.i[keep], b.j[keep]])
         return geometry.delaunay_mesh(
-            geometry.Packing(position, radius), max_side_factor=self.spec.max_side_factor
+            geometry.Packing(position, radius),
+            max_side_factor=self.spec.max_side_factor,
+            bonds=bonds,
         )
 
     def _permeability(self, model: solid.LatticeModel) -> np.ndarray:
@@ -425,21 +546,32 @@ class _FluidLink:
             return True
         self.mesh = moved
         pol = self.spec.remesh
-        if pol.min_angle > 0 and np.degrees(ex.triangle_angles(moved).min()) < pol.min_angle:
+        if x.size == 0:
+            return False
+        disp2 = np.max(np.sum((x - self.reference) ** 2, axis=1))
+        if disp2 > (pol.max_displacement * self.r_min) ** 2:
             return True
-        disp2 = np.max(np.sum((x - self.reference) ** 2, axis=1)) if x.size else 0.0
-        return bool(disp2 > (pol.max_displacement * self.r_min) ** 2)
+        # angles change only as particles move relative to each other: look again after a
+        # motion of ANGLE_CHECK_MOTION smallest radii since the last look
+        if pol.min_angle > 0:
+            moved2 = np.max(np.sum((x - self._angle_reference) ** 2, axis=1))
+            if moved2 > (ANGLE_CHECK_MOTION * self.r_min) ** 2:
+                self._angle_reference = x.copy()
+                if np.degrees(moved.triangle_angles.min()) < pol.min_angle:
+                    return True
+        return False
 
     def _remesh(self, model: solid.LatticeModel) -> None:
         p = model.particles
-        new = self._build_mesh(p.position, p.radius)
+        new = self._build_mesh(p.position, p.radius, model)
         self.mesh = new
         self.solid_volume = ex.solid_volume(new, p.radius, self.thickness)
-        self.bond_side = ex.bond_sides(new, model.bonds.i, model.bonds.j)
+        self.bond_side = new.side_index(np.column_stack([model.bonds.i, model.bonds.j]))
         vp = ex.pore_volume(new, self.solid_volume, self.thickness)
         self.flow.remesh(new, pore_volume=vp, permeability=self._permeability(model))
         self._vp_prev = vp
         self.prescribed = self.flow.node_roles == 2
         self.reference = p.position.copy()
+        self._angle_reference = p.position.copy()
         self.remeshes += 1
         self.update_stiffness(model)

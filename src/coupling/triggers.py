@@ -62,9 +62,17 @@ class Every(Trigger):
         return step + self.steps - (step - self.phase) % self.steps
 
 
+#: A time counts as reached by a step that ends within this fraction of a step before it: the
+#: simulated time is a sum of steps, whose round-off grows with the step count.
+TIME_TOLERANCE = 1e-3
+
+
 @dataclass(frozen=True)
 class AtTimes(Trigger):
-    """Fires at the first step that reaches each of the given times [s] (sorted, finite)."""
+    """Fires at the first step that reaches each of the given times [s] (sorted, finite).
+
+    A step ending within ``TIME_TOLERANCE`` of a step before a time reaches it (round-off).
+    """
 
     times: tuple[float, ...]
 
@@ -76,14 +84,14 @@ class AtTimes(Trigger):
 
     def fires(self, step, time, dt, view=None) -> bool:  # noqa: D102
         # the step that ends at ``time`` reached T if time - dt < T <= time (with round-off)
-        eps = 1e-9 * dt
+        eps = TIME_TOLERANCE * dt
         return any(time - dt + eps < t <= time + eps for t in self.times)
 
     def next_step(self, step, time, dt) -> int:  # noqa: D102
-        eps = 1e-9 * dt
+        eps = TIME_TOLERANCE * dt
         for t in self.times:
             if t > time + eps:
-                return step + max(1, math.ceil((t - time) / dt - 1e-9))
+                return step + max(1, math.ceil((t - time) / dt - TIME_TOLERANCE))
         return NEVER
 
 

@@ -193,12 +193,16 @@ class LatticeModel:
         has moved 0.4 skin since the last build.
     time : float
         Time at the start [s].
+    thickness : float or None
+        Out-of-plane thickness of the sheet ``t`` [m] (> 0) that the particle masses were made
+        with (`from_packing` sets it); needed by whatever turns pressures or stresses into
+        forces on the particles (the pore fluid of `coupling.Simulation`).
 
     Attributes
     ----------
-    particles, bonds, classes, contacts, time, step_count, parallel
-        The state (`Particles`, `Bonds`, `BondClassTable`, `ContactState`), the time [s] and
-        the number of steps done.
+    particles, bonds, classes, contacts, time, step_count, parallel, thickness
+        The state (`Particles`, `Bonds`, `BondClassTable`, `ContactState`), the time [s], the
+        number of steps done and the sheet thickness [m] (or None).
     """
 
     __slots__ = (
@@ -209,6 +213,7 @@ class LatticeModel:
         "parallel",
         "time",
         "step_count",
+        "thickness",
         "_rotation",
         "_viscosity",
         "_gravity",
@@ -253,6 +258,7 @@ class LatticeModel:
         wall_law: ContactLaw | None = None,
         skin: float | None = None,
         time: float = 0.0,
+        thickness: float | None = None,
     ):
         if not isinstance(particles, Particles):
             raise TypeError(f"particles must be solid.Particles, got {type(particles).__name__}")
@@ -279,6 +285,11 @@ class LatticeModel:
             raise ValueError(f"time must be a finite number [s], got {time!r}")
         self.time = float(time)
         self.step_count = 0
+        if thickness is not None and not (np.isfinite(thickness) and thickness > 0):
+            raise ValueError(
+                f"thickness must be a finite number > 0 [m] or None, got {thickness!r}"
+            )
+        self.thickness = None if thickness is None else float(thickness)
         self._local_damping = _checked_damping(local_damping)
         self._check_interval = _checked_interval(check_interval)
         self._gravity = _checked_gravity(gravity)
@@ -372,6 +383,7 @@ class LatticeModel:
         particles = Particles.from_packing(packing, density, thickness)
         particles.id = np.asarray(order, dtype=np.int64).copy()
         bonds = Bonds.from_pairs(find_bonds(packing, gap_tolerance))
+        options.setdefault("thickness", thickness)
         return cls(particles, bonds, BondClassTable.from_classes(classes), **options)
 
     def _rebuild_topology(self, vis_prev=None) -> None:

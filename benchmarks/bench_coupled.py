@@ -1,0 +1,230 @@
+"""Coupled step: solid and pore fluid together, against each alone; the exchange and remeshing.
+
+What is measured
+----------------
+A saturated bonded triangular lattice (rock-like bonds, unbreakable, rotation and viscosity on,
+small random velocities; water, permeability 1e-15 m^2, drained left edge at 0 Pa), at 10^4
+and 10^5 particles (``quick``: 10^4), on 1 and 2 numba threads, with the explicit (sub-cycled)
+and the implicit (backward Euler, factorisation reused) fluid. Each configuration is warmed
+up, then timed for at least 1 s (0.2 s in ``quick``), best of 3:
+
+- ``coupled_step``: one `coupling.Simulation` step (solid step, exchange, fluid step), with
+  the breakdown of the exchange from the simulation's timings: ``solid_to_fluid_s`` (mesh
+  motion, pore volume, permeability, undrained update), ``fluid_s`` (the fluid's own step),
+  ``fluid_to_solid_s`` (pressure forces);
+- ``solid_step``: `solid.LatticeModel.step` of the same model alone;
+- ``fluid_step``: `fluid.DarcyFlow.advance` over the same step, mesh fixed;
+- ``solid_via_simulation``: a dry `Simulation` (no fluid) against `LatticeModel.step`
+  (``overhead``, the relative extra cost);
+- ``remesh``: one rebuild of the fluid mesh with the mass transfer (at 10^5: target < 0.5 s).
+
+Record fields: ``kernel``, ``n_particles``, ``threads``, ``scheme``, ``steps``, ``wall_s``,
+``step_s`` (per step) [s], ``exchange_share`` (exchange over the coupled step),
+``ratio_to_parts`` (coupled step over solid step plus fluid step), ``load_1min``,
+``other_cpu`` (cores used by other processes while timing).
+
+Targets (printed as PASS/MISS, never asserted): coupled step at most 1.5 x (solid step + fluid
+step); exchange at most 20 % of the coupled step; a remesh at 10^5 below 0.5 s; a dry
+simulation within 2 % of `LatticeModel.step`. For scale: an established pore-flow coupling
+(Yade's flow engine) takes 0.22 s per flow step at 10^4 spheres on this kind of machine (3D,
+so not the same work).
+
+Run with ``plm bench bench_coupled [--quick]``.
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+import time
+
+import numba
+import numpy as np
+
+from particle_lattice import fluid, geometry, solid
+from particle_lattice.coupling import PoreFluid, RemeshPolicy, Simulation
+from particle_lattice.coupling.exchange import PermeabilityLaw
+
+from .bench_solid import _busy_seconds, _load_1min
+
+RADIUS, THICKNESS = 1e-3, 2e-3
+YOUNG, POISSON, DENSITY = 20e9, 0.2, 2700.0
+WATER = fluid.Liquid(bulk_modulus=2.2e9, viscosity=1e-3)
+PERMEABILITY = 1e-15
+FULL_SIZES, QUICK_SIZES = (10_000, 100_000), (10_000,)
+SCHEMES = {"explicit": fluid.Explicit(), "implicit": fluid.BACKWARD_EULER}
+TARGET_RATIO, TARGET_EXCHANGE, TARGET_REMESH_S, TARGET_OVERHEAD = 1.5, 0.2, 0.5, 0.02
+
+
+def build(n_particles: int, scheme: str, seed: int = 0):
+    """A saturated lattice model and its Simulation at the coupled default step."""
+    side = int(round(math.sqrt(n_particles)))
+    micro = solid.triangular_micro_parameters(
+        YOUNG, POISSON, DENSITY, 1e12, 1e12, 30.0, radius=RADIUS, thickness=THICKNESS
+    )
+    bond = solid.BondClass.with_damping_ratio(
+        micro.kn,
+        micro.ks,
+        micro.kr,
+        0.05,
+        reduced_mass=0.5 * DENSITY * np.pi * RADIUS**2 * THICKNESS,
+    )
+    pk = geometry.triangular_lattice(side, side, RADIUS)
+    model = solid.LatticeModel.from_packing(pk, bond, micro.particle_density, THICKNESS)
+    left = geometry.boundary_strip(model.particles.position, "left", 0.1 * RADIUS)
+    spec = PoreFluid(
+        WATER,
+        PermeabilityLaw(PERMEABILITY),
+        pressure=1e5,
+        pressure_bcs=(fluid.PressureBC(left, 0.0),),
+        scheme=SCHEMES[scheme],
+        remesh=RemeshPolicy(min_angle=0.0, max_displacement=1e9),  # timed without rebuilds
+    )
+    sim = Simulation(model, spec)
+    dt = sim.auto_time_step()
+    rng = np.random.default_rng(seed)
+    v0 = 1e-6 * RADIUS / dt
+    p = model.particles
+    p.velocity[:] = rng.uniform(-v0, v0, size=p.velocity.shape)
+    model.invalidate()
+    return model, sim
+
+
+def _timed(fn, min_wall: float) -> tuple[int, float, float]:
+    """Grow the step count until one call lasts ``min_wall``; best of 3; (steps, wall, other)."""
+    steps = 4
+    fn(2)  # warm-up: compile, caches
+    while True:
+        t0 = time.perf_counter()
+        fn(steps)
+        if time.perf_counter() - t0 >= min_wall or steps > 1 << 20:
+            break
+        steps *= 2
+    best = math.inf
+    b0, m0 = _busy_seconds()
+    w0 = time.perf_counter()
+    for _ in range(3):
+        t0 = time.perf_counter()
+        fn(steps)
+        best = min(best, time.perf_counter() - t0)
+    b1, m1 = _busy_seconds()
+    wall = time.perf_counter() - w0
+    other = ((b1 - b0) - (m1 - m0)) / wall if wall > 0 else float("nan")
+    return steps, best, other
+
+
+def measure(n: int, scheme: str, threads: int, min_wall: float) -> list[dict]:
+    """Records of one size, scheme and thread count."""
+    numba.set_num_threads(threads)
+    model, sim = build(n, scheme)
+    base = {"n_particles": model.particles.n, "threads": threads, "scheme": scheme}
+    recs = []
+    link = sim.link
+
+    def coupled(k):
+        sim.run(steps=k)
+
+    t0 = dict(link.timings)
+    steps, wall, other = _timed(coupled, min_wall)
+    # the parts' mean per step over every call (the timings accumulate)
+    total = {k: link.timings[k] - t0[k] for k in link.timings}
+    all_steps = sim.step
+    coupled_s = wall / steps
+    parts = {k: total[k] / max(all_steps, 1) for k in ("solid_to_fluid", "fluid", "fluid_to_solid")}
+    exchange = parts["solid_to_fluid"] + parts["fluid_to_solid"]
+    recs.append({**base, "kernel": "coupled_step", "steps": steps, "wall_s": wall,
+                 "step_s": coupled_s, **{f"{k}_s": v for k, v in parts.items()},
+                 "exchange_share": exchange / coupled_s, "load_1min": _load_1min(),
+                 "other_cpu": other})  # fmt: skip
+    steps, wall, other = _timed(model.step, min_wall)
+    solid_s = wall / steps
+    recs.append({**base, "kernel": "solid_step", "steps": steps, "wall_s": wall,
+                 "step_s": solid_s, "load_1min": _load_1min(), "other_cpu": other})  # fmt: skip
+    flow, dt = link.flow, model.time_step
+
+    def fluid_only(k):
+        for _ in range(k):
+            flow.advance(dt)
+
+    steps, wall, other = _timed(fluid_only, min_wall)
+    fluid_s = wall / steps
+    recs.append({**base, "kernel": "fluid_step", "steps": steps, "wall_s": wall,
+                 "step_s": fluid_s, "load_1min": _load_1min(), "other_cpu": other})  # fmt: skip
+    recs[0]["ratio_to_parts"] = coupled_s / (solid_s + fluid_s)
+    if scheme == "explicit":
+        dry = Simulation(model)
+        steps, wall, other = _timed(lambda k: dry.run(steps=k), min_wall)
+        recs.append({**base, "kernel": "solid_via_simulation", "steps": steps, "wall_s": wall,
+                     "step_s": wall / steps, "overhead": (wall / steps) / solid_s - 1.0,
+                     "load_1min": _load_1min(), "other_cpu": other})  # fmt: skip
+        t = time.perf_counter()
+        link._remesh(model)
+        recs.append({**base, "kernel": "remesh", "steps": 1, "wall_s": time.perf_counter() - t,
+                     "step_s": time.perf_counter() - t, "load_1min": _load_1min(),
+                     "other_cpu": float("nan")})  # fmt: skip
+    return recs
+
+
+def format_table(records: list[dict]) -> str:
+    """Fixed-width table of the records."""
+    head = (f"{'kernel':<22} {'n':>7} {'thr':>3} {'scheme':<9} {'steps':>6} {'step_s':>10} "
+            f"{'exch%':>6} {'ratio':>6} {'ovh%':>6} {'load':>5} {'other':>5}")  # fmt: skip
+    lines = [head, "-" * len(head)]
+    for r in records:
+        ex = f"{100 * r['exchange_share']:.1f}" if "exchange_share" in r else ""
+        ratio = f"{r['ratio_to_parts']:.2f}" if "ratio_to_parts" in r else ""
+        ovh = f"{100 * r['overhead']:.1f}" if "overhead" in r else ""
+        lines.append(
+            f"{r['kernel']:<22} {r['n_particles']:>7d} {r['threads']:>3d} {r['scheme']:<9} "
+            f"{r['steps']:>6d} {r['step_s']:>10.3e} {ex:>6} {ratio:>6} {ovh:>6} "
+            f"{r['load_1min']:>5.2f} {r['other_cpu']:>5.2f}"
+        )
+    return "\n".join(lines)
+
+
+def run(quick: bool = False, threads: list[int] | None = None) -> list[dict]:
+    """Run the coupled benchmark and print its table and targets."""
+    sizes = QUICK_SIZES if quick else FULL_SIZES
+    min_wall = 0.2 if quick else 1.0
+    counts = sorted({t for t in (threads or [1, numba.config.NUMBA_NUM_THREADS])
+                     if t <= numba.config.NUMBA_NUM_THREADS})  # fmt: skip
+    initial = numba.get_num_threads()
+    records: list[dict] = []
+    try:
+        for n in sizes:
+            for scheme in SCHEMES:
+                for thr in counts:
+                    recs = measure(n, scheme, thr, min_wall)
+                    records.extend(recs)
+                    c = recs[0]
+                    print(
+                        f"bench_coupled: n={c['n_particles']} {scheme} threads={thr}: coupled "
+                        f"{c['step_s']:.3e} s/step, {c['ratio_to_parts']:.2f} x parts, exchange "
+                        f"{100 * c['exchange_share']:.1f} % (load {c['load_1min']:.2f})",
+                        file=sys.stderr,
+                        flush=True,
+                    )
+    finally:
+        numba.set_num_threads(initial)
+    print(format_table(records))
+    for r in records:
+        if r["kernel"] == "coupled_step":
+            ok = r["ratio_to_parts"] <= TARGET_RATIO and r["exchange_share"] <= TARGET_EXCHANGE
+            print(f"target coupled <= {TARGET_RATIO} x parts and exchange <= 20 % "
+                  f"(n={r['n_particles']} {r['scheme']} thr={r['threads']}): "
+                  f"{r['ratio_to_parts']:.2f}, {100 * r['exchange_share']:.1f} % "
+                  f"{'PASS' if ok else 'MISS'}")  # fmt: skip
+        if r["kernel"] == "remesh" and r["n_particles"] >= 99_000:
+            ok = r["wall_s"] < TARGET_REMESH_S
+            print(f"target remesh at 1e5 < {TARGET_REMESH_S} s: {r['wall_s']:.3f} s "
+                  f"{'PASS' if ok else 'MISS'}")  # fmt: skip
+        if r["kernel"] == "solid_via_simulation":
+            ok = r["overhead"] <= TARGET_OVERHEAD
+            print(f"target dry Simulation within 2 % of LatticeModel.step "
+                  f"(n={r['n_particles']} thr={r['threads']}): {100 * r['overhead']:.1f} % "
+                  f"{'PASS' if ok else 'MISS'}")  # fmt: skip
+    return records
+
+
+if __name__ == "__main__":
+    run(quick="--quick" in sys.argv)
