@@ -32,6 +32,8 @@ CASE_MODULES: tuple[str, ...] = (
     "terzaghi",
     "coupled_balance",
     "lame_borehole",
+    "mandel",
+    "sneddon_crack",
 )
 
 

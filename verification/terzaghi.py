@@ -4,10 +4,10 @@ Setup. A square lattice column of ``NX = 6`` disks by ``N`` rows (radius 5 mm, s
 10 mm), unbreakable bonds (``Kn`` = 1e8 N/m: constrained modulus ``M = c11 = Kn / t`` = 10 GPa),
 saturated with water (``K_f`` = 2.2 GPa, ``mu`` = 1e-3 Pa s), porosity the lattice's void
 fraction ``1 - pi / 4`` (`coupling.exchange`). Oedometric: the side columns are held in x; they
-lie on the symmetry planes of a wider column, so their disks have half the mass, their
-vertical bonds half the stiffness and their top disks half the load, like their half dual cells
-(the discrete column is then exactly one-dimensional: the undrained state is uniform to
-round-off). The base row is held in
+lie on the symmetry planes of a wider column, so the lattice is cut through them
+(`verification._cut_lattice`: half mass, half vertical bond stiffness, half load on their top
+disks, like their half dual cells): the discrete column is then exactly one-dimensional, the
+undrained state uniform to round-off. The base row is held in
 y; the top row is drained (pressure 0) and carries a sudden load ``sigma`` = 1 MPa from t = 0
 (``sigma 2 r t`` per top disk). Base and sides are undrained. The fluid mesh splits every
 lattice square along the same diagonal (the Delaunay triangulation of a square lattice is
@@ -44,13 +44,14 @@ import time
 
 import numpy as np
 
-from particle_lattice import fluid, geometry, solid
+from particle_lattice import fluid, solid
 from particle_lattice.coupling import PoreFluid, Simulation
 from particle_lattice.coupling import exchange as ex
 from particle_lattice.coupling.exchange import PermeabilityLaw
 from particle_lattice.coupling.triggers import AtTimes
 
 from . import _poroelastic as pe
+from ._cut_lattice import cut_square_lattice
 from ._harness import Record, format_table
 
 CASE = "terzaghi"
@@ -71,43 +72,21 @@ TOL_PROFILE = 0.01
 SIZES = {"small": ((5, 8), 600, 0.03), "full": ((10, 20, 40), STEPS_PER_ROW, TOL_PROFILE)}
 
 
-def square_lattice_mesh(nx: int, ny: int, position) -> geometry.TriangleMesh:
-    """Triangles of a row-major ``nx x ny`` square lattice, every square cut along one diagonal."""
-    idx = np.arange(nx * ny).reshape(ny, nx)
-    a, b = idx[:-1, :-1].ravel(), idx[:-1, 1:].ravel()
-    c, d = idx[1:, 1:].ravel(), idx[1:, :-1].ravel()
-    tri = np.vstack([np.column_stack([a, b, c]), np.column_stack([a, c, d])])
-    return geometry.TriangleMesh.from_triangles(position, tri)
-
-
 def _column(rows: int):
-    """Model (square lattice column, half-stiffness symmetry columns), mesh, load, top nodes."""
-    pk = geometry.square_lattice(NX, rows, RADIUS)
-    x = pk.position
-    pairs = geometry.find_bonds(pk)
-    side = (x[:, 0] < 0.1 * RADIUS) | (x[:, 0] > x[:, 0].max() - 0.1 * RADIUS)
-    vertical = np.abs(x[pairs[:, 0], 0] - x[pairs[:, 1], 0]) < 1e-9 * RADIUS
-    on_side = side[pairs[:, 0]] & side[pairs[:, 1]] & vertical
-    full = solid.BondClass(KN, 0.3 * KN, 0.3 * KN)
-    half = solid.BondClass(0.5 * KN, 0.15 * KN, 0.15 * KN)
-    particles = solid.Particles.from_packing(pk, DENSITY, THICKNESS)
-    particles.mass[side] *= 0.5  # half particles on the symmetry planes
-    particles.inertia[side] *= 0.5
-    model = solid.LatticeModel(
-        particles,
-        solid.Bonds.from_pairs(pairs, bond_class=on_side.astype(np.int64)),
-        solid.BondClassTable.from_classes([full, half]),
-        local_damping=DAMPING,
-        viscosity=False,
-        thickness=THICKNESS,
-    )  # particles stay in lattice order (from_packing would reorder them)
+    """Model (square lattice cut through its side columns), mesh, load, top nodes, centres."""
+    bond = solid.BondClass(KN, 0.3 * KN, 0.3 * KN)
+    model, mesh, x, lines = cut_square_lattice(
+        NX, rows, RADIUS, THICKNESS, DENSITY, bond, cuts=("left", "right"),
+        local_damping=DAMPING, viscosity=False,
+    )  # fmt: skip
+    side = lines["left"] | lines["right"]
     model.hold(np.flatnonzero(side), "x")
-    model.hold(geometry.boundary_strip(x, "bottom", 0.1 * RADIUS), "y")
-    top = geometry.boundary_strip(x, "top", 0.1 * RADIUS)
-    load = np.zeros((pk.n, 2))
+    model.hold(np.flatnonzero(lines["bottom"]), "y")
+    top = np.flatnonzero(lines["top"])
+    load = np.zeros((model.particles.n, 2))
     load[top, 1] = -LOAD * 2.0 * RADIUS * THICKNESS
-    load[top[side[top]], 1] *= 0.5  # half columns on the symmetry planes
-    return model, square_lattice_mesh(NX, rows, x), load, top, x.copy()
+    load[top[side[top]], 1] *= 0.5  # the half columns of the cuts
+    return model, mesh, load, top, x
 
 
 def simulate(
