@@ -383,6 +383,8 @@ def test_serial_and_parallel_kernels_agree_bitwise():
 
     from particle_lattice.fluid import _kernels
 
+    if numba.config.NUMBA_NUM_THREADS < 2:
+        pytest.skip("one numba thread on this machine: 1 and 2 threads cannot be compared")
     big = delaunay_mesh(triangular_lattice(150, 150, 0.05))
     assert big.n_nodes >= _kernels.PARALLEL_MIN_NODES
     flow = DarcyFlow(

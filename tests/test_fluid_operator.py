@@ -123,6 +123,8 @@ def test_side_flows_and_validation():
 
 
 def test_result_does_not_depend_on_thread_count():
+    if numba.config.NUMBA_NUM_THREADS < 2:
+        pytest.skip("one numba thread on this machine: 1 and 2 threads cannot be compared")
     mesh = delaunay_mesh(triangular_lattice(40, 40, 0.5))
     rng = np.random.default_rng(0)
     op = flow_operator(mesh, side_mobility=10 ** rng.uniform(-2, 2, mesh.n_sides))
