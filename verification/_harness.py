@@ -31,6 +31,7 @@ CASE_MODULES: tuple[str, ...] = (
     "energy_balance",
     "terzaghi",
     "coupled_balance",
+    "coupled_stability",
     "lame_borehole",
     "mandel",
     "sneddon_crack",
