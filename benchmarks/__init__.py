@@ -10,4 +10,6 @@ BENCHMARK_MODULES: tuple[str, ...] = (
     "bench_fluid",
     "bench_granular",
     "bench_geometry",
+    "bench_coupled",
+    "bench_threads",
 )

@@ -9,7 +9,8 @@ mesh of their centres (`particle_lattice.fluid`), the initial geometry of a scen
 
 The verification suite (`particle_lattice.verification`) and the benchmarks
 (`particle_lattice.benchmarks`) install with the package. Design and conventions:
-``docs/design.md``.
+``docs/design.md``. On import, numba's thread count is set to the cores other processes leave
+free (`particle_lattice.threads`; ``PLM_NUM_THREADS`` overrides).
 """
 
 import os as _os
@@ -21,5 +22,10 @@ if "NUMBA_THREADING_LAYER" not in _os.environ:
     # 2 us (docs/design.md, performance facts): select omp unless the user chose a layer.
     _numba.config.THREADING_LAYER = "omp"
 
+from .threads import choose_threads  # noqa: E402 (after the threading layer is chosen)
+
+#: numba threads chosen at import: the cores other processes leave free (`threads`).
+THREADS = choose_threads()
+
 __version__ = "0.1.0"
-__all__ = ["__version__"]
+__all__ = ["THREADS", "__version__", "choose_threads"]
