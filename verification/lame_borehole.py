@@ -43,6 +43,7 @@ from particle_lattice.coupling import FacePressure, PermeabilityLaw, PoreFluid, 
 
 from . import _poroelastic as pe
 from ._harness import Record, format_table
+from ._statics import free_static_displacement
 
 CASE = "lame_borehole"
 RADIUS, THICKNESS = 0.005, 0.01
@@ -129,7 +130,10 @@ def simulate(a0: float, width: float, r_max: float, steps: int) -> dict:
     u = model.particles.position - x0
     rhat = (x0 - centre) / dist[:, None]
     ur = np.einsum("ij,ij->i", u, rhat)
-    static = _static_reference(model, x0, loads, centre, dist)
+    # the static solution under the same (fluid) forces, linearised about the start
+    static = np.einsum(
+        "ij,ij->i", free_static_displacement(model, loads, x0), (x0 - centre) / dist[:, None]
+    )
     hoop = _hoop_stress(model, x0, centre, dist, moduli.cell_area)
     rings = {}
     for k in range(3, r_max + 1):
@@ -158,34 +162,6 @@ def simulate(a0: float, width: float, r_max: float, steps: int) -> dict:
         "u_wall_m": u_wall,
         "wall_s": wall_s,
     }
-
-
-def _static_reference(model, x0, loads, centre, dist) -> np.ndarray:
-    """Radial displacement of the static solution of the linearised lattice under ``loads``.
-
-    Two rim particles on a horizontal line stop the rigid motion (one held in x, y and
-    rotation, the other in y); the loads are self-equilibrated, so the supports carry nothing,
-    and the rigid motion they impose is removed afterwards (the relaxed disk has no net
-    translation or rotation: it starts at rest under balanced loads).
-    """
-    n = model.particles.n
-    rim = np.flatnonzero(dist > dist.max() - 2 * SPACING)
-    p1 = int(rim[np.argmax(x0[rim, 0])])
-    p2 = int(rim[np.argmin(x0[rim, 0])])
-    held = np.full((n, 3), np.nan)
-    held[p1, :] = 0.0
-    held[p2, 1] = 0.0
-    loads3 = np.zeros((n, 3))
-    loads3[:, :2] = loads
-    loads3[p1, :] = 0.0
-    loads3[p2, 1] = 0.0
-    u = solid.static_solve(model, held, loads3).displacement[:, :2]
-    m = model.particles.mass
-    r = x0 - centre
-    u = u - np.average(u, axis=0, weights=m)  # no net translation
-    omega = np.sum(m * (r[:, 0] * u[:, 1] - r[:, 1] * u[:, 0])) / np.sum(m * np.sum(r * r, 1))
-    u = u - omega * np.column_stack([-r[:, 1], r[:, 0]])  # no net rotation
-    return np.einsum("ij,ij->i", u, r / dist[:, None])
 
 
 def run(size: str = "full") -> list[Record]:

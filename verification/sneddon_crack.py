@@ -38,6 +38,7 @@ from particle_lattice.coupling import FacePressure, PermeabilityLaw, PoreFluid, 
 
 from . import _poroelastic as pe
 from ._harness import Record, format_table
+from ._statics import free_static_displacement
 
 CASE = "sneddon_crack"
 RADIUS, THICKNESS = 0.005, 0.01
@@ -99,33 +100,13 @@ def _opening(model, x0, displacement, cut, xc):
     return 0.5 * (x0[i, 0] + x0[j, 0]) - xc, w
 
 
-def _static_displacement(model, loads, x0) -> np.ndarray:
-    """Static solution under ``loads``, rigid motion removed (see `lame_borehole`)."""
-    n = model.particles.n
-    corner = np.lexsort((x0[:, 1], x0[:, 0]))
-    p1, p2 = int(corner[0]), int(np.argmax(x0[:, 0] - 1e-6 * x0[:, 1]))
-    held = np.full((n, 3), np.nan)
-    held[p1, :] = 0.0
-    held[p2, 1] = 0.0
-    loads3 = np.zeros((n, 3))
-    loads3[:, :2] = loads
-    loads3[p1, :] = 0.0
-    loads3[p2, 1] = 0.0
-    u = solid.static_solve(model, held, loads3).displacement[:, :2]
-    m = model.particles.mass
-    r = x0 - np.average(x0, axis=0, weights=m)
-    u = u - np.average(u, axis=0, weights=m)
-    omega = np.sum(m * (r[:, 0] * u[:, 1] - r[:, 1] * u[:, 0])) / np.sum(m * np.sum(r * r, 1))
-    return u - omega * np.column_stack([-r[:, 1], r[:, 0]])
-
-
 def measure(half_length: int, relax: bool) -> dict:
     """Opening error of one crack; with ``relax`` also the dynamic-relaxation check."""
     model, sim, cut, c, xc, moduli = build(half_length)
     x0 = model.particles.position.copy()
     loads = sim.link.force.copy()
     t0 = time.perf_counter()
-    u = _static_displacement(model, loads, x0)
+    u = free_static_displacement(model, loads, x0)
     xs, w = _opening(model, x0, u, cut, xc)
     ref = pe.sneddon_opening(xs, c, PRESSURE, moduli.c12, moduli.c66)
     inner = np.abs(xs) <= INNER * c
