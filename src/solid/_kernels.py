@@ -13,7 +13,9 @@ Arguments are bundled in named tuples of arrays (numba compiles them like tuples
 gather), the bond class table (`solid.BondClassTable`), `solid.contacts.ContactState` and
 `solid.contacts.ContactParams` (contacts and their law), `WallArrays`, `Scratch`, the energy
 `Ledger` and the scalar `StepOptions`. A new bond law touches `bond_law`, the class table and
-the docs, nothing else.
+the docs, nothing else. Inside a kernel the arrays are taken out of their bundle once, before
+the loops: taking an array out of a tuple updates its reference count, which per item of a
+loop made the bond pass several times slower.
 
 Symbols (docs/design.md, bonds and motion), for bond b = (i, j):
     d, n, s      length, unit normal i->j, tangent (-n_y, n_x)
@@ -184,7 +186,7 @@ def new_ledger() -> Ledger:
 # --- bonds ----------------------------------------------------------------------------------
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def bond_law(fn, fs, m, gn, gs, dw, d, inv_d, dt, table, k, state):
     """Rate-form elastic update and Mohr-Coulomb yield of one bond (docs/design.md, bonds).
 
@@ -200,12 +202,19 @@ def bond_law(fn, fs, m, gn, gs, dw, d, inv_d, dt, table, k, state):
         0), the energy removed by the return to the yield surface [J] and the energy released
         by separation [J], both in the leapfrog sense: the drop of stored energy less half the
         work the removed force would do over the step (exact for a linear spring).
+
+    Speed: every class parameter is read here, unconditionally, before any branch, and the
+    law is left to LLVM to inline (numba's own inlining with reads of the table inside the
+    branches made the bond pass 4-5x slower: the arrays were taken out of the table, with
+    their reference counts, for every bond).
     """
     kn = table.kn[k]
     ks = table.ks[k]
     kr = table.kr[k]
     alpha = table.alpha[k]
     tan_phi = table.tan_phi[k]
+    f_t = table.tensile_force[k]
+    coh = table.cohesion_force[k]
     fn = fn + kn * gn * dt
     fs = fs + ks * gs * dt
     m = m + d * d * kr * dw * dt
@@ -214,10 +223,10 @@ def bond_law(fn, fs, m, gn, gs, dw, d, inv_d, dt, table, k, state):
     e_break = 0.0
     if state == INTACT:
         fn_eff = fn + 2.0 * alpha * inv_d * abs(m)
-        if fn_eff > table.tensile_force[k]:
+        if fn_eff > f_t:
             state = YIELDED
             mode = MODE_TENSILE
-        elif abs(fs) > table.cohesion_force[k] - tan_phi * fn_eff:
+        elif abs(fs) > coh - tan_phi * fn_eff:
             state = YIELDED
             mode = MODE_SHEAR
     if state == YIELDED:
@@ -257,24 +266,35 @@ def _bond_block(blk, time, opts, kin, bonds, table, scratch):
     velocity = kin.velocity
     spin = kin.spin
     radius = kin.radius
+    # arrays are taken out of the bundles once, before the loop (see `bond_law`)
+    bond_i = bonds.i
+    bond_j = bonds.j
+    bond_class = bonds.bond_class
+    state = bonds.state
+    mode = bonds.mode
+    time_yield = bonds.time_yield
+    time_separation = bonds.time_separation
     force = bonds.force
     moment = bonds.moment
+    eta_n = table.eta_n
+    eta_s = table.eta_s
+    eta_r = table.eta_r
     out = scratch.bond_out
     vis_prev = scratch.vis_prev
-    nb = bonds.i.shape[0]
+    nb = bond_i.shape[0]
     e_visc = 0.0
     e_slip_sum = 0.0
     e_break_sum = 0.0
     for b in range(blk * BLOCK, min(nb, (blk + 1) * BLOCK)):
-        st = bonds.state[b]
+        st = state[b]
         if st == SEPARATED:
             out[b, 0] = 0.0
             out[b, 1] = 0.0
             out[b, 2] = 0.0
             out[b, 3] = 0.0
             continue
-        i = bonds.i[b]
-        j = bonds.j[b]
+        i = bond_i[b]
+        j = bond_j[b]
         dx = position[j, 0] - position[i, 0]
         dy = position[j, 1] - position[i, 1]
         d = np.sqrt(dx * dx + dy * dy)
@@ -309,7 +329,7 @@ def _bond_block(blk, time, opts, kin, bonds, table, scratch):
         fy = force[b, 1]
         rfx = c * fx - sn * fy
         rfy = sn * fx + c * fy
-        k = bonds.bond_class[b]
+        k = bond_class[b]
         fn0 = rfx * nx + rfy * ny
         fs0 = rfx * sx + rfy * sy
         fn, fs, m, st_new, md, e_slip, e_break = bond_law(
@@ -318,12 +338,12 @@ def _bond_block(blk, time, opts, kin, bonds, table, scratch):
         e_slip_sum += e_slip
         e_break_sum += e_break
         if st_new != st:
-            bonds.state[b] = st_new
+            state[b] = st_new
             if md != 0:
-                bonds.mode[b] = md
-                bonds.time_yield[b] = time
+                mode[b] = md
+                time_yield[b] = time
             if st_new == SEPARATED:
-                bonds.time_separation[b] = time
+                time_separation[b] = time
         force[b, 0] = fn * nx + fs * sx
         force[b, 1] = fn * ny + fs * sy
         moment[b] = m
@@ -334,9 +354,9 @@ def _bond_block(blk, time, opts, kin, bonds, table, scratch):
             vis_prev[b, 1] = 0.0
             vis_prev[b, 2] = 0.0
         if viscous and st_new != SEPARATED:
-            fvn = table.eta_n[k] * gn
-            fvs = table.eta_s[k] * gs
-            mv = d * d * table.eta_r[k] * dw
+            fvn = eta_n[k] * gn
+            fvs = eta_s[k] * gs
+            mv = d * d * eta_r[k] * dw
             # first half of the work of the new viscous force (it acts over the next step)
             e_visc += 0.5 * (fvn * gn + fvs * gs + mv * dw) * dt
             if track_visc:
@@ -390,6 +410,11 @@ def _particle_block(blk, opts, kin, bonds, contacts, walls, scratch):
     velocity = kin.velocity
     spin = kin.spin
     inertia = kin.inertia
+    mass = kin.mass
+    angle = kin.angle
+    external_force = kin.external_force
+    external_torque = kin.external_torque
+    constraint = kin.constraint
     out = scratch.bond_out
     csr_offsets = bonds.csr_offsets
     csr_entries = bonds.csr_entries
@@ -406,7 +431,7 @@ def _particle_block(blk, opts, kin, bonds, contacts, walls, scratch):
     e_kin = 0.0
     disp2 = 0.0
     for p in range(blk * BLOCK, min(n, (blk + 1) * BLOCK)):
-        mp = kin.mass[p]
+        mp = mass[p]
         fx = 0.0
         fy = 0.0
         tq = 0.0
@@ -436,11 +461,11 @@ def _particle_block(blk, opts, kin, bonds, contacts, walls, scratch):
             fx += wall_out[p, 0]
             fy += wall_out[p, 1]
             tq += wall_out[p, 2]
-        ext_x = kin.external_force[p, 0] + mp * gravity_x
-        ext_y = kin.external_force[p, 1] + mp * gravity_y
+        ext_x = external_force[p, 0] + mp * gravity_x
+        ext_y = external_force[p, 1] + mp * gravity_y
         fx += ext_x
         fy += ext_y
-        cons = kin.constraint[p]
+        cons = constraint[p]
         vx0 = velocity[p, 0]
         vy0 = velocity[p, 1]
         # Work of the non-conservative forces of this pass, F(t) . (v(t-dt/2) + v(t+dt/2)) dt/2:
@@ -480,7 +505,7 @@ def _particle_block(blk, opts, kin, bonds, contacts, walls, scratch):
         if want_kinetic:
             e_kin += 0.5 * mp * (vx0 * vx1 + vy0 * vy1)
         if opts.rotation:
-            ext_t = kin.external_torque[p]
+            ext_t = external_torque[p]
             tq += ext_t
             w0 = spin[p]
             if cons & 4:
@@ -497,7 +522,7 @@ def _particle_block(blk, opts, kin, bonds, contacts, walls, scratch):
             w_now += 0.5 * gt * w0 * dt
             w_next += 0.5 * gt * w1 * dt
             spin[p] = w1
-            kin.angle[p] += dt * w1
+            angle[p] += dt * w1
             if want_kinetic:
                 e_kin += 0.5 * inertia[p] * w0 * w1
     blocks = scratch.particle_blocks
@@ -587,14 +612,17 @@ def _contact_block(blk, opts, kin, contacts, bond_state, law):
     c_fs = contacts.shear_force
     c_mr = contacts.rolling_moment
     c_out = contacts.out
+    c_i = contacts.i
+    c_j = contacts.j
+    c_bond = contacts.bond
     inv_ks = law.inv_ks
     inv_k_roll = law.inv_k_roll
-    nc = contacts.i.shape[0]
+    nc = c_i.shape[0]
     e_diss = 0.0
     for c in range(blk * BLOCK, min(nc, (blk + 1) * BLOCK)):
-        b = contacts.bond[c]
-        i = contacts.i[c]
-        j = contacts.j[c]
+        b = c_bond[c]
+        i = c_i[c]
+        j = c_j[c]
         dx = position[j, 0] - position[i, 0]
         dy = position[j, 1] - position[i, 1]
         d2 = dx * dx + dy * dy
@@ -672,6 +700,8 @@ def _wall_block(blk, opts, kin, walls, law):
     wall_mr = walls.rolling_moment
     wall_out = walls.out
     force_blocks = walls.force_blocks
+    near = walls.near
+    active = walls.active
     inv_ks = law.inv_ks
     inv_k_roll = law.inv_k_roll
     n = position.shape[0]
@@ -682,7 +712,7 @@ def _wall_block(blk, opts, kin, walls, law):
     e_work = 0.0
     e_diss = 0.0
     for p in range(blk * BLOCK, min(n, (blk + 1) * BLOCK)):
-        if not walls.near[p]:  # farther than r + skin from every wall at the last list build
+        if not near[p]:  # farther than r + skin from every wall at the last list build
             wall_out[p, 0] = 0.0
             wall_out[p, 1] = 0.0
             wall_out[p, 2] = 0.0
@@ -694,7 +724,7 @@ def _wall_block(blk, opts, kin, walls, law):
         py = position[p, 1]
         rp = radius[p]
         for w in range(nw):
-            if not walls.active[w]:
+            if not active[w]:
                 wall_fs[p, w] = 0.0
                 wall_mr[p, w] = 0.0
                 continue
@@ -801,13 +831,14 @@ def contact_stored_energy(kin, contacts, bond_state, law):
     radius = kin.radius
     c_fs = contacts.shear_force
     c_mr = contacts.rolling_moment
+    c_i, c_j, c_bond = contacts.i, contacts.j, contacts.bond
     total = 0.0
-    for c in range(contacts.i.shape[0]):
-        b = contacts.bond[c]
+    for c in range(c_i.shape[0]):
+        b = c_bond[c]
         if b >= 0 and bond_state[b] != SEPARATED:
             continue
-        i = contacts.i[c]
-        j = contacts.j[c]
+        i = c_i[c]
+        j = c_j[c]
         dx = position[j, 0] - position[i, 0]
         dy = position[j, 1] - position[i, 1]
         delta = radius[i] + radius[j] - np.sqrt(dx * dx + dy * dy)
@@ -827,10 +858,11 @@ def wall_stored_energy(kin, walls, law):
     radius = kin.radius
     wall_p0 = walls.start
     wall_p1 = walls.end
+    active, wall_fs, wall_mr = walls.active, walls.shear_force, walls.rolling_moment
     total = 0.0
     for p in range(position.shape[0]):
         for w in range(wall_p0.shape[0]):
-            if not walls.active[w]:
+            if not active[w]:
                 continue
             ex = wall_p1[w, 0] - wall_p0[w, 0]
             ey = wall_p1[w, 1] - wall_p0[w, 1]
@@ -845,9 +877,9 @@ def wall_stored_energy(kin, walls, law):
             if delta > 0.0:
                 total += 0.5 * law.kn * delta * delta
                 if law.ks > 0.0:
-                    total += 0.5 * walls.shear_force[p, w] ** 2 / law.ks
+                    total += 0.5 * wall_fs[p, w] ** 2 / law.ks
                 if law.k_roll > 0.0:
-                    total += 0.5 * walls.rolling_moment[p, w] ** 2 / law.k_roll
+                    total += 0.5 * wall_mr[p, w] ** 2 / law.k_roll
     return total
 
 
@@ -857,30 +889,32 @@ def stored_energy(position, bonds, table):
 
     Summed per fixed block and then in block order (thread-count independent).
     """
-    nb = bonds.i.shape[0]
+    bond_i, bond_j, state, force, moment = bonds.i, bonds.j, bonds.state, bonds.force, bonds.moment
+    bond_class, kn, ks, kr = bonds.bond_class, table.kn, table.ks, table.kr
+    nb = bond_i.shape[0]
     nblocks = (nb + BLOCK - 1) // BLOCK
     partial = np.zeros(nblocks)
     for blk in prange(nblocks):
         total = 0.0
         for b in range(blk * BLOCK, min(nb, (blk + 1) * BLOCK)):
-            if bonds.state[b] == SEPARATED:
+            if state[b] == SEPARATED:
                 continue
-            i = bonds.i[b]
-            j = bonds.j[b]
+            i = bond_i[b]
+            j = bond_j[b]
             dx = position[j, 0] - position[i, 0]
             dy = position[j, 1] - position[i, 1]
             d2 = dx * dx + dy * dy
             d = np.sqrt(d2)
             nx = dx / d
             ny = dy / d
-            fn = bonds.force[b, 0] * nx + bonds.force[b, 1] * ny
-            fs = -bonds.force[b, 0] * ny + bonds.force[b, 1] * nx
-            k = bonds.bond_class[b]
-            total += 0.5 * fn * fn / table.kn[k]
-            if table.ks[k] > 0.0:
-                total += 0.5 * fs * fs / table.ks[k]
-            if table.kr[k] > 0.0:
-                total += 0.5 * bonds.moment[b] * bonds.moment[b] / (table.kr[k] * d2)
+            fn = force[b, 0] * nx + force[b, 1] * ny
+            fs = -force[b, 0] * ny + force[b, 1] * nx
+            k = bond_class[b]
+            total += 0.5 * fn * fn / kn[k]
+            if ks[k] > 0.0:
+                total += 0.5 * fs * fs / ks[k]
+            if kr[k] > 0.0:
+                total += 0.5 * moment[b] * moment[b] / (kr[k] * d2)
         partial[blk] = total
     total = 0.0
     for blk in range(nblocks):
@@ -925,6 +959,10 @@ def advance(
     track_energy = opts.track_energy
     has_contacts = opts.has_contacts
     has_walls = opts.has_walls
+    pb = scratch.particle_blocks
+    bb = scratch.bond_blocks
+    cb = contacts.energy_blocks
+    wb = walls.energy_blocks
     for step in range(n_steps):
         last = step == n_steps - 1
         first = opts.initial_step and step == 0
@@ -956,7 +994,6 @@ def advance(
             _settle(ledger.contact)
             _settle(ledger.wall_work)
             _settle(ledger.wall_dissipation)
-            pb = scratch.particle_blocks
             e_kin = 0.0
             for k in range(pb.shape[0]):
                 if not first:  # before the first pass there is no interval to book
@@ -965,14 +1002,13 @@ def advance(
                 e_kin += pb[k, 2]
                 ledger.external_work[PENDING] += pb[k, 4]
                 ledger.damping[PENDING] += pb[k, 5]
-            bb = scratch.bond_blocks
             for k in range(bb.shape[0]):
                 ledger.viscous[PENDING] += bb[k, 0]
                 ledger.slip[PENDING] += bb[k, 1]
                 ledger.broken[PENDING] += bb[k, 2]
             if has_contacts:
-                for k in range(contacts.energy_blocks.shape[0]):
-                    ledger.contact[PENDING] += contacts.energy_blocks[k, 0]
+                for k in range(cb.shape[0]):
+                    ledger.contact[PENDING] += cb[k, 0]
             ledger.kinetic[BOOKED] = e_kin
             if first:
                 # the leapfrog energy at the start, 1/2 m v(-dt/2).v(dt/2) + stored
@@ -982,13 +1018,13 @@ def advance(
                 if has_walls:
                     ledger.initial[BOOKED] += ledger.wall_stored[BOOKED]
             if has_walls:
-                for k in range(walls.energy_blocks.shape[0]):
-                    ledger.wall_work[PENDING] += walls.energy_blocks[k, 0]
-                    ledger.wall_dissipation[PENDING] += walls.energy_blocks[k, 1]
+                for k in range(wb.shape[0]):
+                    ledger.wall_work[PENDING] += wb[k, 0]
+                    ledger.wall_dissipation[PENDING] += wb[k, 1]
         if has_contacts:
             disp2 = 0.0
-            for k in range(scratch.particle_blocks.shape[0]):
-                disp2 = max(disp2, scratch.particle_blocks[k, 3])
+            for k in range(pb.shape[0]):
+                disp2 = max(disp2, pb[k, 3])
             if disp2 > opts.rebuild_disp2:
                 return time + done * opts.dt, done, True
     return time + done * opts.dt, done, False
