@@ -410,7 +410,9 @@ def _material(cfg: BlockCavingConfig, density: float, radii: np.ndarray):
     return law, bond
 
 
-def make_model(scene: Scene, density_factor: float = 1.0) -> solid.LatticeModel:
+def make_model(
+    scene: Scene, density_factor: float = 1.0, track_energy: bool = False
+) -> solid.LatticeModel:
     """The scene as a `solid.LatticeModel` at rest, door closed until ``settle_time``.
 
     Parameters
@@ -418,6 +420,8 @@ def make_model(scene: Scene, density_factor: float = 1.0) -> solid.LatticeModel:
     scene : Scene
     density_factor : float
         Elemental density relative to ``config.density`` (case 2: 10), same bond strength.
+    track_energy : bool
+        Keep the energy ledger (`solid.LatticeModel.energy`); it does not change the motion.
     """
     cfg = scene.config
     density = cfg.density * density_factor
@@ -437,6 +441,7 @@ def make_model(scene: Scene, density_factor: float = 1.0) -> solid.LatticeModel:
         walls=scene.walls(cfg.settle_time),
         skin=cfg.skin * cfg.radius_min,
         parallel=scene.n >= 4096,
+        track_energy=track_energy,
     )
 
 
@@ -462,6 +467,154 @@ def _removable(model, grain_diameter: float, depth: float) -> np.ndarray:
     n_comp = int(comp.max()) + 1
     all_below = np.bincount(comp, weights=(~below).astype(float), minlength=n_comp) == 0
     return all_below[comp]
+
+
+_REC_KEYS = ("t", "m", "broken", "box", "tens", "shear", "yield", "ke", "present", "removed")
+
+
+class Discharge:
+    """The measurements of a block-caving run and its collector (see the module docstring).
+
+    `run_case` and the scene-file driver (`coupling.runner`) share it, so both take the same
+    samples, remove the same fragments and stop on the same plateau. Call `sample` at every
+    sample step, `collect` (after the opening) before it, and `plateau_reached` after it.
+    `state` / `load_state` hold everything it keeps between samples (for checkpoints).
+
+    Parameters
+    ----------
+    scene : Scene
+    model : solid.LatticeModel
+        The model of the case, at rest before the first sample.
+    density_factor : float
+    label : str
+    """
+
+    def __init__(self, scene: Scene, model: solid.LatticeModel, density_factor=1.0, label=""):
+        self.scene = scene
+        self.density_factor = float(density_factor)
+        self.label = label
+        self.t_open = scene.config.settle_time
+        self.dt = model.time_step
+        self.box_mass = float(model.particles.mass.sum())
+        self.removed_mass = 0.0
+        # total, in box, tensile, shear of removed separated bonds
+        self.removed_broken = np.zeros(4)
+        self.seen_separated = np.zeros(model.bonds.n, dtype=bool)
+        self.bond_id = np.arange(model.bonds.n)  # original bond index of each current bond
+        self.in_box_flag = np.zeros(model.bonds.n, dtype=bool)
+        self.grain = scene.grain.copy()
+        self.gone = np.zeros(model.particles.n, dtype=bool)
+        self.y_out = -0.5 * scene.grain_diameter  # a disk below this is discharged
+        self.rec: dict[str, list] = {k: [] for k in _REC_KEYS}
+        self.n_removals = 0
+
+    def sample(self, model: solid.LatticeModel) -> None:
+        """Record one sample of the current state."""
+        p, b = model.particles, model.bonds
+        rec = self.rec
+        y = p.position[:, 1]
+        sep = b.state == solid.SEPARATED
+        new = sep & ~self.seen_separated[self.bond_id]
+        if new.any():
+            mid = 0.5 * (y[b.i[new]] + y[b.j[new]])
+            self.in_box_flag[self.bond_id[new]] = mid > 0.0
+            self.seen_separated[self.bond_id[new]] = True
+        rec["t"].append(model.time)
+        self.gone[:] |= y < self.y_out  # latched: a disk that has passed out stays discharged
+        rec["m"].append(self.removed_mass + float(p.mass[self.gone].sum()))
+        rec["broken"].append(int(sep.sum()) + self.removed_broken[0])
+        rec["box"].append(int(np.count_nonzero(self.in_box_flag)))
+        rec["tens"].append(
+            int(np.count_nonzero(sep & (b.mode == solid.MODE_TENSILE))) + self.removed_broken[2]
+        )
+        rec["shear"].append(
+            int(np.count_nonzero(sep & (b.mode == solid.MODE_SHEAR))) + self.removed_broken[3]
+        )
+        rec["yield"].append(int(np.count_nonzero(b.state == solid.YIELDED)))
+        inb = y > 0.0
+        v = p.velocity[inb]
+        ke = 0.5 * float(np.sum(p.mass[inb] * np.einsum("ij,ij->i", v, v)))
+        ke += 0.5 * float(np.sum(p.inertia[inb] * p.spin[inb] ** 2))
+        rec["ke"].append(ke)
+        rec["present"].append(float(p.mass.sum()))
+        rec["removed"].append(self.removed_mass)
+
+    def removable(self, model: solid.LatticeModel) -> np.ndarray:
+        """Mask of the disks the collector takes now."""
+        return _removable(model, self.scene.grain_diameter, self.scene.config.removal_depth)
+
+    def collect(self, model: solid.LatticeModel, remove=None) -> np.ndarray | None:
+        """Take the fragments below the collector depth out of ``model``, in place.
+
+        ``remove(index)`` removes the particles (default `solid.LatticeModel.remove_particles`;
+        a simulation passes its own). Returns the kept mask, or None if nothing was removed.
+        """
+        mask = self.removable(model)
+        if not mask.any():
+            return None
+        b = model.bonds
+        cut = mask[b.i] | mask[b.j]
+        cut_sep = cut & (b.state == solid.SEPARATED)
+        self.removed_broken[0] += np.count_nonzero(cut_sep)
+        self.removed_broken[2] += np.count_nonzero(cut_sep & (b.mode == solid.MODE_TENSILE))
+        self.removed_broken[3] += np.count_nonzero(cut_sep & (b.mode == solid.MODE_SHEAR))
+        self.removed_mass += float(model.particles.mass[mask].sum())
+        keep = ~mask
+        self.bond_id = self.bond_id[keep[b.i] & keep[b.j]]
+        self.grain = self.grain[keep]
+        self.gone = self.gone[keep]
+        (remove or model.remove_particles)(np.flatnonzero(mask))
+        self.n_removals += 1
+        return keep
+
+    def result(self) -> CaseResult:
+        """The time series so far as a `CaseResult` (without snapshots and run figures)."""
+        return _result(
+            self.rec, self.scene, self.label, self.density_factor, self.t_open, self.dt,
+            self.box_mass,
+        )  # fmt: skip
+
+    def plateau_reached(self, stop_after: float) -> bool:
+        """Whether the discharge has been on a plateau for ``stop_after`` [s], at rest."""
+        if not math.isfinite(stop_after):
+            return False
+        partial = self.result()
+        plat = partial.plateau(self.scene.config.plateau_tolerance, stop_after)
+        return plat is not None and self.rec["ke"][-1] < 1e-3 * max(partial.potential_scale, 1e-30)
+
+    # checkpoints ---------------------------------------------------------------------------
+    _ARRAYS = ("removed_broken", "seen_separated", "bond_id", "in_box_flag", "grain", "gone")
+
+    def state(self) -> dict:
+        """Everything kept between samples, as arrays (names without a prefix)."""
+        out = {name: getattr(self, name).copy() for name in self._ARRAYS}
+        out["removed_mass"] = np.float64(self.removed_mass)
+        out["n_removals"] = np.int64(self.n_removals)
+        for k in _REC_KEYS:
+            out[f"rec_{k}"] = np.asarray(self.rec[k], dtype=np.float64)
+        return out
+
+    def load_state(self, state: dict) -> None:
+        """Restore what `state` returned."""
+        for name in self._ARRAYS:
+            setattr(self, name, np.array(state[name], dtype=getattr(self, name).dtype))
+        self.removed_mass = float(state["removed_mass"])
+        self.n_removals = int(state["n_removals"])
+        ints = ("broken", "box", "tens", "shear", "yield")
+        for k in _REC_KEYS:
+            values = np.asarray(state[f"rec_{k}"]).tolist()
+            if k in ("box", "yield"):
+                values = [int(v) for v in values]
+            elif k in ints:
+                values = [float(v) for v in values]
+            self.rec[k] = values
+
+
+def sample_steps(config: BlockCavingConfig, dt: float) -> tuple[int, int]:
+    """``(steps per sample, step of the opening)`` for the time step ``dt`` [s]."""
+    steps_per_sample = max(1, int(round(config.sample_interval / dt)))
+    n_settle = int(math.ceil(config.settle_time / dt - 1e-9))
+    return steps_per_sample, n_settle
 
 
 def run_case(
@@ -494,71 +647,24 @@ def run_case(
     model = make_model(scene, density_factor)
     t_open = cfg.settle_time
     dt = model.time_step
-    grain = scene.grain.copy()
-    box_mass = float(model.particles.mass.sum())
-    removed_mass = 0.0
-    removed_broken = np.zeros(4)  # total, in box, tensile, shear of removed separated bonds
-    broken_box_total = 0  # separated bonds whose midpoint was above y = 0 when first seen
-    seen_separated = np.zeros(model.bonds.n, dtype=bool)
-    bond_id = np.arange(model.bonds.n)  # original bond index of each current bond
-    in_box_flag = np.zeros(model.bonds.n, dtype=bool)
-    rec: dict[str, list] = {
-        k: []
-        for k in ("t", "m", "broken", "box", "tens", "shear", "yield", "ke", "present", "removed")
-    }
+    rec = Discharge(scene, model, density_factor, label)
     snapshots: dict[str, Snapshot] = {}
-    outside_before_open = 0
-    n_removals = 0
 
     def snap(name):
         p = model.particles
-        snapshots[name] = Snapshot(model.time, p.position.copy(), p.radius.copy(), grain.copy())
+        snapshots[name] = Snapshot(model.time, p.position.copy(), p.radius.copy(), rec.grain.copy())
 
-    def sample():
-        nonlocal broken_box_total, gone
-        p, b = model.particles, model.bonds
-        y = p.position[:, 1]
-        sep = b.state == solid.SEPARATED
-        new = sep & ~seen_separated[bond_id]
-        if new.any():
-            mid = 0.5 * (y[b.i[new]] + y[b.j[new]])
-            in_box_flag[bond_id[new]] = mid > 0.0
-            seen_separated[bond_id[new]] = True
-        broken_box_total = int(np.count_nonzero(in_box_flag))
-        rec["t"].append(model.time)
-        gone[:] |= y < y_out  # latched: a disk that has passed out stays discharged
-        rec["m"].append(removed_mass + float(p.mass[gone].sum()))
-        rec["broken"].append(int(sep.sum()) + removed_broken[0])
-        rec["box"].append(broken_box_total)
-        rec["tens"].append(
-            int(np.count_nonzero(sep & (b.mode == solid.MODE_TENSILE))) + removed_broken[2]
-        )
-        rec["shear"].append(
-            int(np.count_nonzero(sep & (b.mode == solid.MODE_SHEAR))) + removed_broken[3]
-        )
-        rec["yield"].append(int(np.count_nonzero(b.state == solid.YIELDED)))
-        inb = y > 0.0
-        v = p.velocity[inb]
-        ke = 0.5 * float(np.sum(p.mass[inb] * np.einsum("ij,ij->i", v, v)))
-        ke += 0.5 * float(np.sum(p.inertia[inb] * p.spin[inb] ** 2))
-        rec["ke"].append(ke)
-        rec["present"].append(float(p.mass.sum()))
-        rec["removed"].append(removed_mass)
-
-    y_out = -0.5 * scene.grain_diameter  # a disk below this is discharged
-    gone = np.zeros(model.particles.n, dtype=bool)
     t_wall = _time.perf_counter()
-    steps_per_sample = max(1, int(round(cfg.sample_interval / dt)))
+    steps_per_sample, n_settle = sample_steps(cfg, dt)
     snap("initial")
-    sample()
+    rec.sample(model)
     # --- settling, door closed, local damping on -------------------------------------------
-    n_settle = int(math.ceil(t_open / dt - 1e-9))
     while model.step_count < n_settle:
         model.step(min(steps_per_sample, n_settle - model.step_count))
-        sample()
+        rec.sample(model)
     x, y = model.particles.position[:, 0], model.particles.position[:, 1]
     outside_before_open = int(np.count_nonzero((x < 0) | (x > scene.width) | (y < 0)))
-    settled_ke = rec["ke"][-1]
+    settled_ke = rec.rec["ke"][-1]
     snap("settled")
     model.local_damping = 0.0  # free dynamics from the opening on
     # --- flow -----------------------------------------------------------------------------
@@ -566,22 +672,8 @@ def run_case(
     next_snap = t_open + cfg.snapshot_interval
     while model.time < t_end - 0.5 * dt:
         model.step(steps_per_sample)
-        remove = _removable(model, scene.grain_diameter, cfg.removal_depth)
-        if remove.any():
-            b = model.bonds
-            cut = remove[b.i] | remove[b.j]
-            cut_sep = cut & (b.state == solid.SEPARATED)
-            removed_broken[0] += np.count_nonzero(cut_sep)
-            removed_broken[2] += np.count_nonzero(cut_sep & (b.mode == solid.MODE_TENSILE))
-            removed_broken[3] += np.count_nonzero(cut_sep & (b.mode == solid.MODE_SHEAR))
-            removed_mass += float(model.particles.mass[remove].sum())
-            keep = ~remove
-            bond_id = bond_id[keep[b.i] & keep[b.j]]
-            grain = grain[keep]
-            gone = gone[keep]
-            model = remove_particles(model, keep)
-            n_removals += 1
-        sample()
+        rec.collect(model)
+        rec.sample(model)
         if model.time >= next_snap - 0.5 * dt:
             snap(f"t={model.time - t_open:.2f}")
             next_snap += cfg.snapshot_interval
@@ -590,24 +682,21 @@ def run_case(
                     {
                         "label": label,
                         "time": model.time - t_open,
-                        "discharged": rec["m"][-1],
-                        "broken": rec["broken"][-1],
+                        "discharged": rec.rec["m"][-1],
+                        "broken": rec.rec["broken"][-1],
                     }
                 )
-        if math.isfinite(stop_after):
-            partial = _result(rec, scene, label, density_factor, t_open, dt, box_mass)
-            plat = partial.plateau(cfg.plateau_tolerance, stop_after)
-            if plat is not None and rec["ke"][-1] < 1e-3 * max(partial.potential_scale, 1e-30):
-                break
+        if rec.plateau_reached(stop_after):
+            break
     snap("final")
-    res = _result(rec, scene, label, density_factor, t_open, dt, box_mass)
+    res = rec.result()
     res.snapshots = snapshots
     res.outside_before_open = outside_before_open
     res.steps = model.step_count
     res.contact_rebuilds = model.counters.verlet_rebuilds
     res.wall_s = _time.perf_counter() - t_wall
     res.settled_kinetic = settled_ke
-    res.n_removals = n_removals
+    res.n_removals = rec.n_removals
     return res
 
 
