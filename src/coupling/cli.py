@@ -1,4 +1,9 @@
-"""The ``plm`` command line: ``plm verify``, ``plm bench``.
+"""The ``plm`` command line: run scenes, inspect and plot results, verify, benchmark.
+
+    plm run SCENE.toml [-o OUT.h5]     plm run --example NAME     plm run --restart OUT.h5
+    plm examples [--show NAME]         plm info OUT.h5
+    plm plot OUT.h5 [--frame K] [--field F]     plm export OUT.h5 --vtu [--xdmf]
+    plm verify [CASES]                 plm bench [BENCHMARKS]
 
 A thin layer over library calls. Argument errors are reported argparse-style (usage line and
 message, exit status 2) before any computation; output paths are checked before the work
@@ -59,6 +64,242 @@ def write_atomically(path: str, text: str) -> None:
         raise
 
 
+def _input_path(text: str) -> str:
+    """An existing file (checked before any work)."""
+    path = os.path.abspath(text)
+    if not os.path.exists(path):
+        raise argparse.ArgumentTypeError(f"{text!r} does not exist")
+    if os.path.isdir(path):
+        raise argparse.ArgumentTypeError(f"{text!r} is a folder, not a file")
+    return path
+
+
+def _output_folder(text: str) -> str:
+    """An existing writable folder."""
+    path = os.path.abspath(text)
+    if not os.path.isdir(path):
+        raise argparse.ArgumentTypeError(f"folder {text!r} does not exist")
+    if not os.access(path, os.W_OK):
+        raise argparse.ArgumentTypeError(f"folder {text!r} is not writable")
+    return path
+
+
+def _threads(text: str) -> int:
+    """One thread count (an integer >= 1)."""
+    counts = _thread_counts(text)
+    if len(counts) != 1:
+        raise argparse.ArgumentTypeError(f"--threads takes one count here, got {text!r}")
+    return counts[0]
+
+
+class _Progress:
+    """Progress of a run: a tqdm bar on a terminal, plain lines otherwise, nothing if quiet."""
+
+    def __init__(self, mode: str, stream=None):
+        import time
+
+        self.mode = mode
+        self.stream = stream or sys.stderr
+        self.start = time.perf_counter()
+        self.last_line = self.start
+        self.last_fraction = 0.0
+        self.first_step = None
+        self.bar = None
+        self._time = time.perf_counter
+
+    def __call__(self, step: int, end_step: int, t: float, end_time: float) -> None:
+        if self.mode == "quiet":
+            return
+        now = self._time()
+        if self.first_step is None:
+            self.first_step = step
+            self.start = now
+        done = step - self.first_step
+        rate = done / (now - self.start) if now > self.start and done > 0 else 0.0
+        fraction = step / end_step if end_step else 1.0
+        eta = (end_step - step) / rate if rate > 0 else float("nan")
+        if self.mode == "bar":
+            if self.bar is None:
+                from tqdm import tqdm
+
+                self.bar = tqdm(
+                    total=end_step, initial=step, unit="step", file=self.stream, dynamic_ncols=True
+                )
+            self.bar.update(step - self.bar.n)
+            self.bar.set_postfix_str(f"t = {t:.4g} of {end_time:.4g} s", refresh=False)
+            return
+        if now - self.last_line >= 10.0 or fraction - self.last_fraction >= 0.1 or step == 0:
+            self.last_line, self.last_fraction = now, fraction
+            eta_text = f"{eta:.0f} s" if eta == eta else "?"
+            print(
+                f"plm run: t = {t:.6g} s of {end_time:.6g} s ({100 * fraction:.0f} %), "
+                f"step {step} of {end_step}, {rate:.0f} steps/s, ETA {eta_text}",
+                file=self.stream,
+                flush=True,
+            )
+
+    def close(self) -> None:
+        if self.bar is not None:
+            self.bar.close()
+
+
+def _cmd_run(args, parser) -> int:
+    import signal
+
+    from . import output, plotting, runner
+    from . import scene as sc
+    from .examples import example_path
+
+    if args.threads is not None:
+        import numba
+
+        if args.threads > numba.config.NUMBA_NUM_THREADS:
+            parser.error(
+                f"--threads {args.threads} exceeds the {numba.config.NUMBA_NUM_THREADS} "
+                "threads numba can use here"
+            )
+        numba.set_num_threads(args.threads)
+    if args.restart is not None:
+        if args.scene is not None or args.example is not None or args.output is not None:
+            parser.error("--restart OUT.h5 continues a run: give no scene, --example or -o")
+        path = args.restart
+    else:
+        if (args.scene is None) == (args.example is None):
+            parser.error("give a scene file or --example NAME (or --restart OUT.h5)")
+        source = args.scene if args.scene is not None else example_path(args.example, parser)
+        try:
+            with open(source, encoding="utf-8") as fh:
+                text = fh.read()
+            scene = sc.parse_scene(text, os.path.relpath(source))
+        except sc.SceneError as exc:
+            parser.error(str(exc))
+        except (OSError, UnicodeDecodeError) as exc:
+            parser.error(f"cannot read {source}: {exc}")
+        stem = os.path.splitext(os.path.basename(source))[0]
+        path = args.output or os.path.abspath(f"{stem}.h5")
+        if os.path.exists(path) and not args.force:
+            parser.error(
+                f"{path} exists: use --force to replace it, or --restart {os.path.relpath(path)} "
+                "to continue it"
+            )
+    mode = "quiet" if args.quiet else ("bar" if sys.stderr.isatty() else "lines")
+    progress = _Progress(mode)
+    try:
+        if args.restart is not None:
+            run = runner.SceneRun.restart(path, progress=progress)
+        else:
+            run = runner.SceneRun(scene, text, path, progress=progress)
+    except output.ResultsError as exc:
+        parser.error(str(exc))
+    except sc.SceneError as exc:
+        parser.error(str(exc))
+
+    def on_interrupt(signum, frame):
+        signal.signal(signal.SIGINT, signal.default_int_handler)
+        print(
+            "\nplm run: interrupted: finishing the current frame, then closing the file "
+            "(Ctrl-C again stops at once)",
+            file=sys.stderr,
+            flush=True,
+        )
+        run.request_stop()
+
+    previous = signal.signal(signal.SIGINT, on_interrupt)
+    try:
+        result = run.run()
+    finally:
+        signal.signal(signal.SIGINT, previous)
+        progress.close()
+    files = list(result.files)
+    if not args.no_plots:
+        with output.open_results(result.path) as res:
+            files += plotting.plot_all(res, os.path.dirname(result.path))
+    if not args.quiet:
+        print(
+            f"plm run: {result.status}: {result.steps} steps, t = {result.time:.6g} s, "
+            f"{result.frames} frames in {result.wall_s:.1f} s",
+            file=sys.stderr,
+        )
+        print("wrote:")
+        for f in files:
+            print(f"  {os.path.relpath(f)}")
+        if result.status == "interrupted":
+            print(f"continue with: plm run --restart {os.path.relpath(result.path)}")
+    return 130 if result.status == "interrupted" else 0
+
+
+def _cmd_examples(args, parser) -> int:
+    from .examples import EXAMPLES, example_path, example_summary
+
+    if args.show is not None:
+        with open(example_path(args.show, parser), encoding="utf-8") as fh:
+            sys.stdout.write(fh.read())
+        return 0
+    for name in EXAMPLES:
+        print(f"{name:20s} {example_summary(name)}")
+    print("\nplm run --example NAME runs one; plm examples --show NAME prints it.")
+    return 0
+
+
+def _open_results(path, parser):
+    from . import output
+
+    try:
+        return output.open_results(path)
+    except output.ResultsError as exc:
+        parser.error(str(exc))
+
+
+def _cmd_info(args, parser) -> int:
+    with _open_results(args.results, parser) as res:
+        print(res.summary())
+    return 0
+
+
+def _cmd_plot(args, parser) -> int:
+    from . import output, plotting
+
+    with _open_results(args.results, parser) as res:
+        if res.n_frames == 0 and not res.history()["time"].size:
+            parser.error(f"{res.path} holds no frame and no history yet")
+        if (
+            args.frame is not None
+            and res.n_frames
+            and not -res.n_frames <= args.frame < res.n_frames
+        ):
+            parser.error(f"--frame {args.frame}: the file holds frames 0 to {res.n_frames - 1}")
+        folder = args.output or os.path.dirname(res.path)
+        try:
+            files = plotting.plot_all(
+                res, folder, -1 if args.frame is None else args.frame, args.field
+            )
+        except output.ResultsError as exc:
+            parser.error(str(exc))
+    for f in files:
+        print(os.path.relpath(f))
+    return 0
+
+
+def _cmd_export(args, parser) -> int:
+    from . import xdmf
+
+    if not (args.vtu or args.xdmf):
+        parser.error("choose what to export: --vtu and/or --xdmf")
+    with _open_results(args.results, parser) as res:
+        files = []
+        if args.xdmf:
+            files += xdmf.write_xdmf_for(res)
+        if args.vtu:
+            folder = args.output or os.path.dirname(res.path)
+            files += xdmf.export_vtu(res, folder)
+    print(f"wrote {len(files)} files:")
+    for f in files[:8]:
+        print(f"  {os.path.relpath(f)}")
+    if len(files) > 8:
+        print(f"  ... and {len(files) - 8} more")
+    return 0
+
+
 def _cmd_verify(args, parser) -> int:
     from particle_lattice.verification._harness import (
         CASE_MODULES,
@@ -97,6 +338,40 @@ def build_parser() -> argparse.ArgumentParser:
     """Return the argument parser of ``plm``."""
     parser = argparse.ArgumentParser(prog="plm", description="particle-lattice method")
     sub = parser.add_subparsers(dest="command", required=True)
+
+    p = sub.add_parser("run", help="run a scene file (docs/scenes.md) into a result file")
+    p.add_argument("scene", nargs="?", type=_input_path, help="scene file (TOML)")
+    p.add_argument("--example", metavar="NAME", help="run an embedded example (plm examples)")
+    p.add_argument("-o", "--output", type=_output_path, help="result file (default SCENE.h5)")
+    p.add_argument("--restart", metavar="OUT.h5", type=_input_path, help="continue a run")
+    p.add_argument("--force", action="store_true", help="replace an existing result file")
+    p.add_argument("--quiet", action="store_true", help="no progress and no summary")
+    p.add_argument("--no-plots", action="store_true", help="write no PNG figures at the end")
+    p.add_argument("--threads", type=_threads, metavar="N", help="numba threads (default all)")
+    p.set_defaults(func=_cmd_run, sub=p)
+
+    p = sub.add_parser("examples", help="list the embedded example scenes")
+    p.add_argument("--show", metavar="NAME", help="print one scene file")
+    p.set_defaults(func=_cmd_examples, sub=p)
+
+    p = sub.add_parser("info", help="what a result file holds")
+    p.add_argument("results", type=_input_path, metavar="OUT.h5")
+    p.set_defaults(func=_cmd_info, sub=p)
+
+    p = sub.add_parser("plot", help="PNG figures of a result file")
+    p.add_argument("results", type=_input_path, metavar="OUT.h5")
+    p.add_argument("--frame", type=int, help="frame index (default the last; -1 counts back)")
+    p.add_argument("--field", help="colour the particles by: speed, velocity_x, velocity_y, "
+                   "spin, radius, grain, id, pressure")  # fmt: skip
+    p.add_argument("-o", "--output", type=_output_folder, help="folder (default beside OUT.h5)")
+    p.set_defaults(func=_cmd_plot, sub=p)
+
+    p = sub.add_parser("export", help="export a result file for other tools")
+    p.add_argument("results", type=_input_path, metavar="OUT.h5")
+    p.add_argument("--vtu", action="store_true", help="VTU files per frame (meshio) and .pvd")
+    p.add_argument("--xdmf", action="store_true", help="rewrite the XDMF files beside OUT.h5")
+    p.add_argument("-o", "--output", type=_output_folder, help="folder of the VTU files")
+    p.set_defaults(func=_cmd_export, sub=p)
 
     p = sub.add_parser("verify", help="run the verification suite")
     p.add_argument("cases", nargs="*", help="case modules (default: all)")

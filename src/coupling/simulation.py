@@ -302,6 +302,18 @@ class Simulation:
         self.external_force = f
         self._apply_forces()
 
+    def remove_particles(self, index) -> np.ndarray:
+        """Take particles out of a dry simulation (a collector); return the kept indices.
+
+        `solid.LatticeModel.remove_particles` does the work; the external force follows.
+        """
+        if self.link is not None:
+            raise ValueError("particles cannot be removed from a simulation with a pore fluid")
+        keep = self.model.remove_particles(index)
+        self.external_force = self.external_force[keep]
+        self._apply_forces()
+        return keep
+
     def auto_time_step(self, safety: float = solid.DEFAULT_SAFETY) -> float:
         """Set the solid's step to ``safety`` times the (coupled) stable limit; return it [s]."""
         if not (np.isfinite(safety) and 0 < safety <= 1):

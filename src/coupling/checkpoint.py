@@ -1,0 +1,187 @@
+"""The complete state of a simulation as named arrays (checkpoints), and frame helpers.
+
+`simulation_state` returns every array and scalar the simulation keeps between steps, under
+names such as ``model/particles/position``; `restore_simulation` puts them back into a
+simulation built from the same scene, after which it continues exactly as the original
+(bit for bit: tested with breaking bonds and contacts at one and two threads).
+
+The model's state is taken generically: every numpy array attribute of the model, of its
+particle, bond and contact tables, and of the fluid link, and every scalar attribute (time,
+step count, time step, local damping, counters), with a small JSON description of what each
+attribute was (array, table, tuple, scalar type, None) so it is rebuilt as it was.
+Configuration that does not change during a run (bond classes, contact law, walls as given,
+boundary conditions of the fluid) comes from the scene, which is rebuilt on restart.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+
+import numpy as np
+
+from particle_lattice import solid
+
+__all__ = [
+    "bond_forces",
+    "fluid_balance",
+    "restore_simulation",
+    "simulation_state",
+    "touching_contacts",
+]
+
+
+# --------------------------------------------------------------------------------------------
+# frame helpers
+
+
+def bond_forces(model: solid.LatticeModel) -> tuple[np.ndarray, np.ndarray]:
+    """Stored normal (positive in tension) and shear force of every bond [N]."""
+    if model.bonds.n == 0:
+        return np.zeros(0), np.zeros(0)
+    return model.bond_normal_shear()
+
+
+def touching_contacts(model: solid.LatticeModel) -> dict:
+    """The touching contacts: ``pairs`` (k, 2), ``normal_force`` [N] (<= 0) and ``shear_force``.
+
+    The force is that of j on i at the last force evaluation (docs/design.md, contacts),
+    split along ``n`` (from i to j) and ``s = (-n_y, n_x)``.
+    """
+    k = model.contacts
+    empty = {
+        "pairs": np.zeros((0, 2), dtype=np.int32),
+        "normal_force": np.zeros(0),
+        "shear_force": np.zeros(0),
+    }
+    if model.contact_law is None or k.n == 0:
+        return empty
+    p = model.particles
+    touch = k.touching(p.position, p.radius, model.bonds.state)
+    if not touch.any():
+        return empty
+    i, j = k.i[touch], k.j[touch]
+    d = p.position[j] - p.position[i]
+    n = d / np.linalg.norm(d, axis=1)[:, None]
+    f = k.out[touch, :2]
+    fn = np.einsum("ij,ij->i", f, n)
+    fs = -f[:, 0] * n[:, 1] + f[:, 1] * n[:, 0]
+    return {"pairs": np.stack([i, j], axis=1), "normal_force": fn, "shear_force": fs}
+
+
+def fluid_balance(flow):
+    """The fluid's mass balance (`fluid.MassBalance`) [kg]."""
+    bal = flow.balance
+    return bal() if callable(bal) else bal
+
+
+# --------------------------------------------------------------------------------------------
+# generic state of an object
+
+
+def _is_table(v) -> bool:
+    return (
+        dataclasses.is_dataclass(v)
+        and not isinstance(v, type)
+        and all(
+            isinstance(getattr(v, f.name), np.ndarray) or getattr(v, f.name) is None
+            for f in dataclasses.fields(v)
+        )
+    )
+
+
+_SCALARS = (bool, int, float, np.bool_, np.integer, np.floating)
+
+
+def _capture(obj, prefix: str, out: dict, meta: dict) -> None:
+    for name, v in vars(obj).items():
+        key = f"{prefix}/{name}"
+        if isinstance(v, np.ndarray):
+            out[key] = v.copy()
+            meta[name] = "array"
+        elif isinstance(v, _SCALARS):
+            kind = (
+                "bool"
+                if isinstance(v, bool | np.bool_)
+                else ("int" if isinstance(v, int | np.integer) else "float")
+            )
+            out[key] = np.float64(v)
+            meta[name] = kind
+        elif v is None:
+            meta[name] = "none"
+        elif _is_table(v):
+            fields = []
+            for f in dataclasses.fields(v):
+                a = getattr(v, f.name)
+                if isinstance(a, np.ndarray):
+                    out[f"{key}/{f.name}"] = a.copy()
+                    fields.append(f.name)
+            meta[name] = {"table": fields}
+        elif isinstance(v, tuple) and v and all(isinstance(a, np.ndarray) for a in v):
+            for k, a in enumerate(v):
+                out[f"{key}/{k}"] = a.copy()
+            meta[name] = {"tuple": len(v)}
+        # anything else is configuration from the scene (laws, walls as given, classes)
+
+
+def _restore(obj, prefix: str, state: dict, meta: dict) -> None:
+    for name, kind in meta.items():
+        key = f"{prefix}/{name}"
+        if kind == "array":
+            cur = getattr(obj, name, None)
+            dtype = cur.dtype if isinstance(cur, np.ndarray) else None
+            setattr(obj, name, np.array(state[key], dtype=dtype))
+        elif kind in ("bool", "int", "float"):
+            v = float(state[key])
+            setattr(obj, name, {"bool": bool, "int": int, "float": float}[kind](v))
+        elif kind == "none":
+            setattr(obj, name, None)
+        elif "table" in kind:
+            cur = getattr(obj, name)
+            values = {}
+            for f in dataclasses.fields(cur):
+                if f.name in kind["table"]:
+                    values[f.name] = np.array(
+                        state[f"{key}/{f.name}"], dtype=getattr(cur, f.name).dtype
+                    )
+                elif f.init:
+                    values[f.name] = None
+            setattr(obj, name, type(cur)(**values))
+        elif "tuple" in kind:
+            setattr(obj, name, tuple(np.array(state[f"{key}/{k}"]) for k in range(kind["tuple"])))
+
+
+def _meta_array(meta: dict) -> np.ndarray:
+    return np.frombuffer(json.dumps(meta, sort_keys=True).encode(), dtype=np.uint8).copy()
+
+
+def _meta(state: dict, key: str) -> dict:
+    return json.loads(np.asarray(state[key], dtype=np.uint8).tobytes().decode())
+
+
+def simulation_state(sim) -> dict:
+    """Every array and scalar of ``sim`` (a `coupling.Simulation`) that changes in a run."""
+    out: dict = {}
+    meta: dict = {}
+    _capture(sim.model, "model", out, meta)
+    out["model/@meta"] = _meta_array(meta)
+    out["sim/external_force"] = np.array(sim.external_force, dtype=float)
+    if sim.link is not None:
+        from .simulation import _FluidLink  # noqa: F401 - documents what is captured
+
+        lmeta: dict = {}
+        _capture(sim.link, "link", out, lmeta)
+        out["link/@meta"] = _meta_array(lmeta)
+        fmeta: dict = {}
+        _capture(sim.link.flow, "flow", out, fmeta)
+        out["flow/@meta"] = _meta_array(fmeta)
+    return out
+
+
+def restore_simulation(sim, state: dict) -> None:
+    """Put a `simulation_state` back into ``sim`` (built from the same scene)."""
+    _restore(sim.model, "model", state, _meta(state, "model/@meta"))
+    sim.external_force = np.array(state["sim/external_force"], dtype=float)
+    if sim.link is not None:
+        _restore(sim.link, "link", state, _meta(state, "link/@meta"))
+        _restore(sim.link.flow, "flow", state, _meta(state, "flow/@meta"))
