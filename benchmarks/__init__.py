@@ -10,4 +10,5 @@ BENCHMARK_MODULES: tuple[str, ...] = (
     "bench_fluid",
     "bench_granular",
     "bench_geometry",
+    "bench_output",
 )

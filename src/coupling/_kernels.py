@@ -108,3 +108,23 @@ def side_permeability(
                 a = ja + max(w, 0.0)
                 k = max(k, a * a / 12.0)
         out[s] = min(k, cap)
+
+
+@njit(cache=True)
+def normal_shear(position, bond_i, bond_j, force, normal, shear):
+    """Normal (``F . n``, positive in tension) and shear (``F . s``) part of each bond force.
+
+    ``n`` is the unit vector from i to j, ``s = (-n_y, n_x)``; ``force`` (n_bonds, 2) [N] is the
+    stored force of j on i. Writes ``normal`` and ``shear`` (n_bonds,) [N]; serial (a frame of
+    output, a few ns per bond).
+    """
+    for b in range(bond_i.shape[0]):
+        i = bond_i[b]
+        j = bond_j[b]
+        dx = position[j, 0] - position[i, 0]
+        dy = position[j, 1] - position[i, 1]
+        inv = 1.0 / np.sqrt(dx * dx + dy * dy)
+        nx = dx * inv
+        ny = dy * inv
+        normal[b] = force[b, 0] * nx + force[b, 1] * ny
+        shear[b] = -force[b, 0] * ny + force[b, 1] * nx

@@ -22,6 +22,8 @@ import numpy as np
 
 from particle_lattice import solid
 
+from . import _kernels
+
 __all__ = [
     "bond_forces",
     "fluid_balance",
@@ -36,17 +38,23 @@ __all__ = [
 
 
 def bond_forces(model: solid.LatticeModel) -> tuple[np.ndarray, np.ndarray]:
-    """Stored normal (positive in tension) and shear force of every bond [N]."""
-    if model.bonds.n == 0:
-        return np.zeros(0), np.zeros(0)
-    return model.bond_normal_shear()
+    """Stored normal (positive in tension) and shear force of every bond [N].
+
+    The same split as `solid.LatticeModel.bond_normal_shear`, in one compiled pass.
+    """
+    b = model.bonds
+    normal, shear = np.empty(b.n), np.empty(b.n)
+    if b.n:
+        _kernels.normal_shear(model.particles.position, b.i, b.j, b.force, normal, shear)
+    return normal, shear
 
 
 def touching_contacts(model: solid.LatticeModel) -> dict:
-    """The touching contacts: ``pairs`` (k, 2), ``normal_force`` [N] (<= 0) and ``shear_force``.
+    """The touching contacts: ``pairs`` (k, 2), ``normal_force`` and ``shear_force`` [N].
 
     The force is that of j on i at the last force evaluation (docs/design.md, contacts),
-    split along ``n`` (from i to j) and ``s = (-n_y, n_x)``.
+    dashpot included, split along ``n`` (from i to j; negative in compression) and
+    ``s = (-n_y, n_x)``.
     """
     k = model.contacts
     empty = {
@@ -107,7 +115,8 @@ def _capture(obj, prefix: str, out: dict, meta: dict) -> None:
             )
             out[key] = np.float64(v)
             meta[name] = kind
-        elif v is None:
+        elif v is None:  # kept as NaN so the set of names does not change (e.g. caches)
+            out[key] = np.float64(np.nan)
             meta[name] = "none"
         elif _is_table(v):
             fields = []

@@ -253,6 +253,10 @@ def _open_results(path, parser):
 def _cmd_info(args, parser) -> int:
     with _open_results(args.results, parser) as res:
         print(res.summary())
+        if "block_caving_door" in res.attrs and res.n_frames and res.history()["time"].size:
+            from .scenes import block_caving as bcv
+
+            print(bcv.figures_text(bcv.figures(*bcv.from_results(res))))
     return 0
 
 

@@ -22,7 +22,6 @@ from __future__ import annotations
 
 import json
 import os
-import tempfile
 from dataclasses import dataclass
 
 import h5py
@@ -101,8 +100,37 @@ _CHECKPOINT_INDEX = (
 )
 
 
+INDEX_DTYPE = np.dtype(list(_INDEX_COLUMNS))
+CRACK_DTYPE = np.dtype(list(CRACK_COLUMNS))
+CHECKPOINT_DTYPE = np.dtype(list(_CHECKPOINT_INDEX))
+
+
+def history_dtype(columns) -> np.dtype:
+    """Row type of the history table: ``time`` f8, ``step`` i8, the other columns f8."""
+    return np.dtype([(c, "i8" if c == "step" else "f8") for c in columns])
+
+
 class ResultsError(RuntimeError):
     """A result file that cannot be read or continued; the message says why and what to do."""
+
+
+# the array whose change makes a group's rarely changing arrays be written again
+_TOPOLOGY_KEY = {"particles": "id", "bonds": "pairs", "fluid": "triangles"}
+
+
+def _key_arrays(v) -> list:
+    v = _value(v)
+    if isinstance(v, tuple):
+        return [np.asarray(a) for a in v]
+    a = np.asarray(v)
+    if a.ndim == 2 and a.shape[1] == 2:  # pairs: compare as (i, j) columns
+        return [a[:, 0], a[:, 1]]
+    return [a]
+
+
+def _value(v):
+    """An array given directly or as a callable (evaluated when it is written)."""
+    return v() if callable(v) else v
 
 
 def frame_group_name(k: int) -> str:
@@ -199,10 +227,13 @@ class ResultWriter:
         self._last_topology: dict = {}
         self._topology_from = {"particles_from": -1, "bonds_from": -1, "mesh_from": -1}
         self._rows: list[dict] = []  # index rows of the written frames (for the XDMF)
+        self._slot_rows: dict = {}  # rows of each checkpoint dataset per slot
+        self._sizes: dict = {"bonds": None, "fluid": None}  # rows of the last pairs, triangles
         self.closed = False
-        folder = os.path.dirname(self.path)
-        fd, self._tmp = tempfile.mkstemp(dir=folder, prefix=".plm-", suffix=".h5")
-        os.close(fd)
+        # a fixed temporary name beside the file: a run killed while it sets up its file leaves at
+        # most this one, which the next run of the same output replaces
+        folder, name = os.path.split(self.path)
+        self._tmp = os.path.join(folder, f".{name}.plm-partial")
         self.file = None
         try:
             self.file = h5py.File(self._tmp, "w", libver="latest")
@@ -236,9 +267,12 @@ class ResultWriter:
         self.closed = True
 
     # --- creation ------------------------------------------------------------------------------
-    def _filters(self, dtype: str) -> dict:
+    def _filters(self, dtype) -> dict:
         level = self._compression
-        if level == 0 or (dtype.startswith("f") and not self._compress_floats):
+        dt = np.dtype(dtype)
+        if dt.names is not None:  # tables of rows: small, written often
+            return {}
+        if level == 0 or (dt.kind == "f" and not self._compress_floats):
             return {}
         return {"compression": "gzip", "compression_opts": level, "shuffle": True}
 
@@ -266,9 +300,7 @@ class ResultWriter:
             f.attrs[k] = v
         f.create_dataset("scene", data=scene_text, dtype=h5py.string_dtype("utf-8"))
         f.create_dataset("status", data=np.array(b"running", dtype="S16"))
-        index = f.create_group("frames/index")
-        for name, dt in _INDEX_COLUMNS:
-            self._extendable(index, name, dt, rows_hint=256)
+        self._index = self._extendable(f, "frames/index", INDEX_DTYPE, rows_hint=256)
         self._datasets = [d for d in _FRAME_DATASETS if d[4] is None or d[4] in self.fields]
         hint = {
             "particles": sizes.get("n_particles", 1),
@@ -281,15 +313,11 @@ class ResultWriter:
             for group, name, dt, trailing, _, _ in self._datasets:
                 rows = sizes.get("n_triangles", 1) if name == "triangles" else hint[group]
                 self._extendable(g, f"{group}/{name}", dt, trailing, rows)
-        hist = f.create_group("history")
-        for name in self.history_columns:
-            self._extendable(hist, name, "i8" if name == "step" else "f8", rows_hint=4096)
-        cracks = f.create_group("cracks")
-        for name, dt in CRACK_COLUMNS:
-            self._extendable(cracks, name, dt, rows_hint=4096)
+        self._history_dtype = history_dtype(self.history_columns)
+        self._history = self._extendable(f, "history", self._history_dtype, rows_hint=1024)
+        self._cracks = self._extendable(f, "cracks", CRACK_DTYPE, rows_hint=1024)
         cp = f.create_group("checkpoints")
-        for name, dt in _CHECKPOINT_INDEX:
-            self._extendable(cp, f"index/{name}", dt, rows_hint=64)
+        self._cp_index = self._extendable(cp, "index", CHECKPOINT_DTYPE, rows_hint=64)
         if self.checkpoint_template is not None:
             names = list(self.checkpoint_template)
             cp.attrs["names"] = json.dumps(names)
@@ -301,19 +329,25 @@ class ResultWriter:
 
     # --- writing ---------------------------------------------------------------------------
     @staticmethod
-    def _put(ds, values) -> None:
-        a = np.asarray(values, dtype=ds.dtype)
-        if a.shape[0] > ds.shape[0]:
+    def _put(ds, values, current_rows: int = 0) -> None:
+        """Write ``values`` at the start of ``ds`` (``current_rows`` long), growing it."""
+        a = np.asarray(values)
+        if a.dtype != ds.dtype:
+            a = a.astype(ds.dtype)
+        if a.shape[0] > current_rows:
             ds.resize(a.shape[0], axis=0)
         if a.shape[0]:
-            ds[: a.shape[0]] = a
+            ds.write_direct(np.ascontiguousarray(a), dest_sel=np.s_[: a.shape[0]])
 
-    def _append(self, ds, values) -> None:
-        a = np.asarray(values, dtype=ds.dtype)
-        n = ds.shape[0]
-        ds.resize(n + a.shape[0], axis=0)
-        if a.shape[0]:
-            ds[n:] = a
+    @staticmethod
+    def _append(ds, rows: np.ndarray, current_rows: int) -> int:
+        """Append ``rows`` to ``ds`` (``current_rows`` long); return the new length."""
+        if rows.shape[0] == 0:
+            return current_rows
+        n = current_rows + rows.shape[0]
+        ds.resize(n, axis=0)
+        ds[current_rows:n] = rows
+        return n
 
     def write_frame(self, frame: dict) -> int:
         """Write one frame and the buffered histories and cracks; return its index.
@@ -322,6 +356,10 @@ class ResultWriter:
         ``contacts``, ``fluid`` (dicts of arrays named as in docs/results.md; ``bonds``,
         ``contacts`` and ``fluid`` may be None). The frame is listed in ``frames/index`` only
         after its data has been flushed.
+
+        The rarely changing arrays are written when the particle ids, the bond pairs or the
+        triangles differ from those last written (radii and grains go with the ids); they
+        may be given as callables, evaluated only then, and ``pairs`` as a tuple ``(i, j)``.
         """
         if self.frames_written >= self.n_frames:
             raise ResultsError(
@@ -334,32 +372,29 @@ class ResultWriter:
         p = frame["particles"]
         n = int(np.asarray(p["position"]).shape[0])
         tables = {
-            "particles": dict(p, vertex=np.arange(n, dtype=np.int32)),
+            "particles": dict(p, vertex=lambda: np.arange(n, dtype=np.int32)),
             "bonds": frame.get("bonds"),
             "contacts": frame.get("contacts"),
             "fluid": frame.get("fluid"),
         }
-        sizes["n_particles"] = n
-        if tables["bonds"] is not None and "bonds" in self.fields:
-            sizes["n_bonds"] = int(np.asarray(tables["bonds"]["pairs"]).shape[0])
-        if tables["contacts"] is not None and "contacts" in self.fields:
-            sizes["n_contacts"] = int(np.asarray(tables["contacts"]["pairs"]).shape[0])
-        if tables["fluid"] is not None and "pressure" in self.fields:
-            sizes["n_triangles"] = int(np.asarray(tables["fluid"]["triangles"]).shape[0])
         changed = {}
-        for group in _TOPOLOGY_REF:
+        for group, key_name in _TOPOLOGY_KEY.items():
             t = tables[group]
-            if t is None:
+            if t is None or key_name not in t:
                 continue
-            names = [d[1] for d in self._datasets if d[0] == group and d[5]]
-            cur = {name: np.asarray(t[name]) for name in names if name in t}
+            cur = _key_arrays(t[key_name])
             last = self._last_topology.get(group)
-            same = last is not None and all(
-                last[nm].shape == a.shape and np.array_equal(last[nm], a) for nm, a in cur.items()
+            same = (
+                last is not None
+                and len(last) == len(cur)
+                and all(
+                    x.shape == y.shape and np.array_equal(x, y)
+                    for x, y in zip(last, cur, strict=True)
+                )
             )
             changed[group] = not same
             if not same:
-                self._last_topology[group] = {nm: a.copy() for nm, a in cur.items()}
+                self._last_topology[group] = [np.array(c, copy=True) for c in cur]
                 self._topology_from[_TOPOLOGY_REF[group]] = k
         for group, name, _, _, _, topo in self._datasets:
             t = tables[group]
@@ -367,14 +402,25 @@ class ResultWriter:
                 continue
             if topo and not changed.get(group, True):
                 continue
-            self._put(g[f"{group}/{name}"], t[name])
+            a = _value(t[name])
+            if isinstance(a, tuple):  # pairs given as (i, j)
+                a = np.stack(a, axis=1)
+            self._put(g[f"{group}/{name}"], a)  # a new, empty dataset
+            if name in ("pairs", "triangles") and group != "contacts":
+                self._sizes[group] = int(np.asarray(a).shape[0])
+        sizes["n_particles"] = n
+        if tables["bonds"] is not None and "bonds" in self.fields:
+            sizes["n_bonds"] = int(np.asarray(tables["bonds"]["state"]).shape[0])
+        if tables["contacts"] is not None and "contacts" in self.fields:
+            sizes["n_contacts"] = int(np.asarray(tables["contacts"]["pairs"]).shape[0])
+        if tables["fluid"] is not None and "pressure" in self.fields:
+            sizes["n_triangles"] = int(self._sizes["fluid"])
         self._flush_tables()
         self.file.flush()
         row = {"time": float(frame["time"]), "step": int(frame["step"]), **sizes}
         row.update(self._topology_from)
-        index = self.file["frames/index"]
-        for name, _ in _INDEX_COLUMNS:
-            self._append(index[name], [row[name]])
+        record = np.array([tuple(row[name] for name, _ in _INDEX_COLUMNS)], dtype=INDEX_DTYPE)
+        self._append(self._index, record, k)
         self.file.flush()
         self._rows.append(row)
         self.frames_written += 1
@@ -391,17 +437,21 @@ class ResultWriter:
 
     def _flush_tables(self) -> None:
         if self._history_buffer:
-            hist = self.file["history"]
-            rows = self._history_buffer
-            for name in self.history_columns:
-                self._append(hist[name], [r.get(name, np.nan) for r in rows])
-            self.history_rows += len(rows)
+            rows = np.array(
+                [
+                    tuple(r.get(c, np.nan) for c in self.history_columns)
+                    for r in self._history_buffer
+                ],
+                dtype=self._history_dtype,
+            )
+            self.history_rows = self._append(self._history, rows, self.history_rows)
             self._history_buffer = []
         if self._crack_buffer:
-            cracks = self.file["cracks"]
+            n = sum(len(e["time"]) for e in self._crack_buffer)
+            rows = np.empty(n, dtype=CRACK_DTYPE)
             for name, _ in CRACK_COLUMNS:
-                self._append(cracks[name], np.concatenate([e[name] for e in self._crack_buffer]))
-            self.crack_rows += sum(len(e["time"]) for e in self._crack_buffer)
+                rows[name] = np.concatenate([e[name] for e in self._crack_buffer])
+            self.crack_rows = self._append(self._cracks, rows, self.crack_rows)
             self._crack_buffer = []
 
     def write_checkpoint(self, state: dict, step: int, time: float) -> None:
@@ -419,24 +469,30 @@ class ResultWriter:
         slot = self.checkpoints_written % 2
         sg = self.file[f"checkpoints/slot{slot}"]
         shapes = np.full((len(self.checkpoint_template), MAX_RANK + 1), -1, dtype=np.int64)
+        rows = self._slot_rows.setdefault(slot, {})
         for row, name in enumerate(self.checkpoint_template):
             a = np.asarray(state[name])
-            self._put(sg[name], a.reshape(-1))
+            flat = a.reshape(-1)
+            self._put(sg[name], flat, rows.get(name, 0))
+            rows[name] = max(rows.get(name, 0), flat.shape[0])
             shapes[row, 0] = a.ndim
             shapes[row, 1 : 1 + a.ndim] = a.shape
         sg["shapes"][...] = shapes
         self.file.flush()
-        index = self.file["checkpoints/index"]
-        row = {
-            "slot": slot,
-            "step": int(step),
-            "time": float(time),
-            "frames": self.frames_written,
-            "history": self.history_rows,
-            "cracks": self.crack_rows,
-        }
-        for name, _ in _CHECKPOINT_INDEX:
-            self._append(index[name], [row[name]])
+        record = np.array(
+            [
+                (
+                    slot,
+                    int(step),
+                    float(time),
+                    self.frames_written,
+                    self.history_rows,
+                    self.crack_rows,
+                )
+            ],
+            dtype=CHECKPOINT_DTYPE,
+        )
+        self._append(self._cp_index, record, self.checkpoints_written)
         self.file.flush()
         self.checkpoints_written += 1
 
@@ -465,33 +521,30 @@ class ResultWriter:
                 path = f"{group}/{name}"
                 if path in g_old and g_old[path].shape[0]:
                     self._put(g_new[path], g_old[path][()])
-        for name, _ in _INDEX_COLUMNS:
-            self._append(self.file["frames/index"][name], src["frames/index"][name][:frames])
-        for name in self.history_columns:
-            self._append(self.file["history"][name], src["history"][name][:history])
-        for name, _ in CRACK_COLUMNS:
-            self._append(self.file["cracks"][name], src["cracks"][name][:cracks])
+        index = src["frames/index"][:frames]
+        self._append(self._index, index.astype(INDEX_DTYPE), 0)
+        hist = src["history"][:history]
+        if hist.dtype != self._history_dtype:
+            raise ResultsError(
+                f"{old.path}: its history columns {hist.dtype.names} are not the ones this "
+                f"scene writes {self._history_dtype.names}"
+            )
+        self._append(self._history, hist, 0)
+        self._append(self._cracks, src["cracks"][:cracks].astype(CRACK_DTYPE), 0)
         self.frames_written, self.history_rows, self.crack_rows = frames, history, cracks
-        idx = src["frames/index"]
         self._rows = [
-            {name: idx[name][k].item() for name, _ in _INDEX_COLUMNS} for k in range(frames)
+            {name: index[name][k].item() for name, _ in _INDEX_COLUMNS} for k in range(frames)
         ]
         if frames:
             last = self._rows[-1]
             self._topology_from = {key: int(last[key]) for key in self._topology_from}
             for group, ref in _TOPOLOGY_REF.items():
                 holder = int(last[ref])
-                if holder < 0:
-                    continue
-                g_old = src[frame_group_name(holder)]
-                names = [d[1] for d in self._datasets if d[0] == group and d[5]]
-                self._last_topology[group] = {
-                    nm: g_old[f"{group}/{nm}"][()] for nm in names if f"{group}/{nm}" in g_old
-                }
-                if group == "particles":
-                    self._last_topology[group]["vertex"] = np.arange(
-                        int(last["n_particles"]), dtype=np.int32
-                    )
+                path = f"{frame_group_name(holder)}/{group}/{_TOPOLOGY_KEY[group]}"
+                if holder >= 0 and path in src:
+                    self._last_topology[group] = _key_arrays(src[path][()])
+                    if group != "particles":
+                        self._sizes[group] = int(src[path].shape[0])
         self.file.flush()
 
 
@@ -561,7 +614,7 @@ class ResultFile:
         try:
             self.scene_text = f["scene"][()].decode()
             self.status = f["status"][()].decode().rstrip("\x00")
-            self.n_frames = int(f["frames/index/time"].shape[0])
+            self.n_frames = int(f["frames/index"].shape[0])
             self.fields = tuple(json.loads(f.attrs["fields"]))
         except (KeyError, OSError) as exc:
             raise ResultsError(f"{self.path}: damaged result file ({exc})") from None
@@ -584,12 +637,12 @@ class ResultFile:
 
     def index(self) -> dict:
         """The frame index: a dict of arrays (``time``, ``step``, sizes, ``*_from``)."""
-        n = self.n_frames
-        return {name: self.file["frames/index"][name][:n] for name, _ in _INDEX_COLUMNS}
+        rows = self.file["frames/index"][: self.n_frames]
+        return {name: rows[name] for name, _ in _INDEX_COLUMNS}
 
     def times(self) -> np.ndarray:
         """Times of the complete frames [s]."""
-        return self.file["frames/index/time"][: self.n_frames]
+        return self.index()["time"]
 
     def frame(self, k: int) -> dict:
         """Frame ``k`` (negative counts from the end) as nested dicts of arrays."""
@@ -599,8 +652,9 @@ class ResultFile:
         if not -n <= k < n:
             raise ResultsError(f"frame {k} does not exist: {self.path} holds frames 0 to {n - 1}")
         k = k % n
-        idx = {name: int(self.file["frames/index"][name][k]) for name, _ in _INDEX_COLUMNS[1:]}
-        out: dict = {"index": k, "time": float(self.file["frames/index/time"][k]), **idx}
+        row = self.file["frames/index"][k]
+        idx = {name: int(row[name]) for name, _ in _INDEX_COLUMNS[1:]}
+        out: dict = {"index": k, "time": float(row["time"]), **idx}
         for group in ("particles", "bonds", "contacts", "fluid"):
             size = idx[_SIZE_COLUMN[group]]
             table = {}
@@ -621,21 +675,18 @@ class ResultFile:
 
     def history(self) -> dict:
         """The scalar histories: a dict of arrays (``time`` [s], ``step``, ...)."""
-        h = self.file["history"]
-        n = h["time"].shape[0]
-        return {name: h[name][:n] for name in h}
+        rows = self.file["history"][()]
+        return {name: rows[name] for name in rows.dtype.names}
 
     def cracks(self) -> dict:
         """The crack events (`CRACK_COLUMNS`): a dict of arrays."""
-        c = self.file["cracks"]
-        n = c["time"].shape[0]
-        return {name: c[name][:n] for name, _ in CRACK_COLUMNS}
+        rows = self.file["cracks"][()]
+        return {name: rows[name] for name, _ in CRACK_COLUMNS}
 
     def checkpoints(self) -> dict:
         """The checkpoint index (``slot``, ``step``, ``time``, ``frames``, ``history``, ...)."""
-        c = self.file["checkpoints/index"]
-        n = c["step"].shape[0]
-        return {name: c[name][:n] for name, _ in _CHECKPOINT_INDEX}
+        rows = self.file["checkpoints/index"][()]
+        return {name: rows[name] for name, _ in _CHECKPOINT_INDEX}
 
     def last_checkpoint(self) -> tuple[dict, dict]:
         """``(state, info)`` of the newest complete checkpoint."""

@@ -82,6 +82,19 @@ class _Samples(Trigger):
         return step + self.every - (step - self.opening) % self.every
 
 
+# history columns of block caving: the samples of `coupling.scenes.block_caving.Discharge`
+_BLOCK_CAVING_COLUMNS = {
+    "discharged_mass": "m",
+    "broken_total": "broken",
+    "broken_in_box": "box",
+    "separated_tensile": "tens",
+    "separated_shear": "shear",
+    "kinetic_in_box": "ke",
+    "present_mass": "present",
+    "removed_mass": "removed",
+}
+
+
 def _frame_every(output: sc.Output, dt: float, total_steps: int) -> int:
     if output.every is not None:
         return output.every
@@ -120,6 +133,7 @@ class SceneRun:
         self.grain_of_id[self.particle_id] = self.built.grain
         self.bond_id = np.arange(model.bonds.n, dtype=np.int64)
         self.crack_scan_time = -math.inf
+        self._history_step = -1
         self.frames = 0
         self.discharge = None
         if scene.block_caving is not None:
@@ -172,7 +186,7 @@ class SceneRun:
         self.frame_every = self.frame_samples * self.samples_every
         self.sample_count = 0
         self.sim.add_action(_Samples(self.samples_every, self.opening), self._sample_action)
-        self.history_columns = self._history_columns(model) + ["discharged_mass"]
+        self.history_columns = self._history_columns(model) + list(_BLOCK_CAVING_COLUMNS)
 
     def _history_columns(self, model) -> list:
         cols = []
@@ -203,13 +217,25 @@ class SceneRun:
             checkpoint=out.state_template(state),
             compression=self.output.compression,
             compress_floats=self.output.compress_floats,
-            attrs={
-                "time_step": self.dt,
-                "end_step": self.end_step,
-                "frame_every": self.frame_every,
-            },
+            attrs=self._attrs(),
             publish=publish,
         )
+
+    def _attrs(self) -> dict:
+        attrs = {"time_step": self.dt, "end_step": self.end_step, "frame_every": self.frame_every}
+        geo = self.built.block_caving
+        if geo is not None:
+            attrs.update(
+                block_caving_width=geo.width,
+                block_caving_height=geo.height,
+                block_caving_wall_height=geo.wall_height,
+                block_caving_door=np.asarray(geo.door, dtype=float),
+                block_caving_grain_diameter=geo.grain_diameter,
+                block_caving_removed_fraction=geo.removed_fraction,
+                block_caving_box_mass=self.discharge.box_mass,
+                block_caving_density_factor=self.discharge.density_factor,
+            )
+        return attrs
 
     def _fields(self) -> tuple:
         f = list(self.output.fields)
@@ -244,6 +270,9 @@ class SceneRun:
 
     def _history(self, view) -> None:
         model = self.sim.model
+        if model.step_count == self._history_step:
+            return  # one row per step (the end of a run may fall on a row already written)
+        self._history_step = model.step_count
         b = model.bonds
         row = {"time": model.time, "step": model.step_count}
         if model.track_energy:
@@ -274,7 +303,8 @@ class SceneRun:
                 remeshes=float(link.remeshes),
             )
         if self.discharge is not None and self.discharge.rec["m"]:
-            row["discharged_mass"] = self.discharge.rec["m"][-1]
+            for name, key in _BLOCK_CAVING_COLUMNS.items():
+                row[name] = float(self.discharge.rec[key][-1])
         self.writer.add_history(row)
         self._scan_cracks()
         if self.progress is not None:
@@ -355,10 +385,11 @@ class SceneRun:
         if "radius" in fields:
             parts["radius"] = p.radius
         if "grain" in fields:
-            parts["grain"] = self.grain_of_id[self.particle_id]
+            ids = self.particle_id
+            parts["grain"] = lambda: self.grain_of_id[ids]
         frame = {"time": model.time, "step": model.step_count, "particles": parts}
         if "bonds" in fields:
-            bonds = {"pairs": np.stack([b.i, b.j], axis=1), "state": b.state, "mode": b.mode}
+            bonds = {"pairs": (b.i, b.j), "state": b.state, "mode": b.mode}
             if "bond_forces" in fields:
                 fn, fs = ckp.bond_forces(model)
                 bonds.update(normal_force=fn, shear_force=fs, moment=b.moment)
@@ -380,6 +411,7 @@ class SceneRun:
         st["run/particle_id"] = self.particle_id.copy()
         st["run/bond_id"] = self.bond_id.copy()
         st["run/crack_scan_time"] = np.float64(self.crack_scan_time)
+        st["run/history_step"] = np.int64(self._history_step)
         st["run/frames"] = np.int64(self.frames)
         if self.discharge is not None:
             st["run/sample_count"] = np.int64(self.sample_count)
@@ -393,6 +425,7 @@ class SceneRun:
         self.particle_id = np.array(state["run/particle_id"], dtype=np.int64)
         self.bond_id = np.array(state["run/bond_id"], dtype=np.int64)
         self.crack_scan_time = float(state["run/crack_scan_time"])
+        self._history_step = int(state["run/history_step"])
         self.frames = int(state["run/frames"])
         if self.discharge is not None:
             self.sample_count = int(state["run/sample_count"])

@@ -8,7 +8,7 @@ with one grid per frame that points into the HDF5 file (docs/results.md):
 - ``OUT.bonds.xdmf``: bonds as lines between particle centres with ``state`` (0 intact,
   1 yielded, 2 separated), ``mode`` (0 none, 1 tensile, 2 shear), ``normal_force`` [N] (positive
   in tension), ``shear_force`` [N] and ``moment`` [N m];
-- ``OUT.contacts.xdmf``: touching contacts as lines with their normal force [N] (<= 0:
+- ``OUT.contacts.xdmf``: touching contacts as lines with their normal force [N] (negative in
   compression) and shear force [N] (force chains);
 - ``OUT.fluid.xdmf``: the fluid mesh as triangles with the nodal ``pressure`` [Pa].
 

@@ -791,3 +791,105 @@ def arch_geometry(snapshot: Snapshot, scene: Scene, column: float | None = None)
 def with_size(config: BlockCavingConfig, n_particles: int) -> BlockCavingConfig:
     """The same scene parameters at another particle count."""
     return replace(config, n_particles=int(n_particles))
+
+
+def from_results(results) -> tuple[Scene, CaseResult, Snapshot]:
+    """The scene, the time series and the last state of a block-caving result file.
+
+    ``results`` is a `coupling.output.ResultFile` written by ``plm run`` from a scene with a
+    ``[block_caving]`` table; the scene is rebuilt from frame 0 and the stored box geometry,
+    the series from the history (one row per sample), so `CaseResult.plateau`,
+    `CaseResult.flow_rate` and `arch_geometry` give the figures of docs/block_caving.md.
+    """
+    from particle_lattice.coupling import build
+    from particle_lattice.coupling import scene as sc
+
+    attrs = results.attrs
+    if "block_caving_door" not in attrs:
+        raise ValueError(f"{results.path} is not the result of a block-caving scene")
+    spec = sc.parse_scene(results.scene_text)
+    cfg = build.block_caving_config(spec.block_caving, spec.scene.seed, spec.scene.thickness)
+    first, last = results.frame(0), results.frame(-1)
+    p0 = first["particles"]
+    scene = Scene(
+        config=cfg,
+        position=p0["position"],
+        radius=p0["radius"],
+        grain=p0["grain"].astype(np.int64),
+        pairs=first["bonds"]["pairs"].astype(np.int64),
+        width=float(attrs["block_caving_width"]),
+        height=float(attrs["block_caving_height"]),
+        wall_height=float(attrs["block_caving_wall_height"]),
+        door=tuple(float(v) for v in attrs["block_caving_door"]),
+        grain_diameter=float(attrs["block_caving_grain_diameter"]),
+        removed_fraction=float(attrs["block_caving_removed_fraction"]),
+    )
+    h = results.history()
+    rec = {
+        "t": h["time"],
+        "m": h["discharged_mass"],
+        "broken": h["broken_total"],
+        "box": h["broken_in_box"],
+        "tens": h["separated_tensile"],
+        "shear": h["separated_shear"],
+        "yield": h["yielded"],
+        "ke": h["kinetic_in_box"],
+        "present": h["present_mass"],
+        "removed": h["removed_mass"],
+    }
+    res = _result(
+        rec, scene, spec.name, float(attrs["block_caving_density_factor"]), cfg.settle_time,
+        float(attrs["time_step"]), float(attrs["block_caving_box_mass"]),
+    )  # fmt: skip
+    res.steps = int(results.index()["step"][-1])
+    p = last["particles"]
+    snap = Snapshot(last["time"], p["position"], p["radius"], p["grain"].astype(np.int64))
+    return scene, res, snap
+
+
+def figures(scene: Scene, res: CaseResult, final: Snapshot) -> dict:
+    """The key figures of a case (docs/block_caving.md): masses [kg], times [s], lengths [m].
+
+    As ``examples/block_caving.py`` computes them: the plateau with the default window, the
+    flow rate over 20-80 % of the final discharge, the arch from the last state.
+    """
+    plat = res.plateau(scene.config.plateau_tolerance)
+    arch = arch_geometry(final, scene)
+    return {
+        "box_mass": res.box_mass,
+        "discharged": float(res.discharged_mass[-1]),
+        "discharged_fraction": float(res.discharged_mass[-1] / res.box_mass),
+        "plateau": None if plat is None else plat[0],
+        "time_to_arch": None if plat is None else plat[1],
+        "flow_rate": res.flow_rate(),
+        "arch_span": arch["span"],
+        "arch_span_over_door": arch["span_over_door"],
+        "arch_height": arch["height"],
+        "broken_bonds": float(res.broken_bonds[-1]),
+        "broken_tensile": float(res.broken_tensile[-1]),
+        "broken_shear": float(res.broken_shear[-1]),
+        "steps": res.steps,
+        "time_step": res.time_step,
+    }
+
+
+def figures_text(fig: dict) -> str:
+    """The figures of `figures` as a few lines (``plm info``)."""
+    lines = [
+        f"block caving: box {fig['box_mass']:.4g} kg, discharged {fig['discharged']:.4g} kg "
+        f"({100 * fig['discharged_fraction']:.1f} %)",
+    ]
+    if fig["plateau"] is not None:
+        lines.append(
+            f"  plateau {fig['plateau']:.4g} kg after {fig['time_to_arch']:.3f} s (time to arch);"
+            f" arch span {100 * fig['arch_span']:.1f} cm ({fig['arch_span_over_door']:.2f} door "
+            f"widths), height {100 * fig['arch_height']:.1f} cm"
+        )
+    else:
+        lines.append("  no plateau: the flow goes on")
+    lines.append(
+        f"  flow rate (20-80 % of the final discharge) {fig['flow_rate']:.4g} kg/s; broken bonds "
+        f"{fig['broken_bonds']:.0f} ({fig['broken_tensile']:.0f} tensile, "
+        f"{fig['broken_shear']:.0f} shear); {fig['steps']} steps of {fig['time_step']:.4g} s"
+    )
+    return "\n".join(lines)
