@@ -63,7 +63,8 @@ class BuiltScene:
     grain : ndarray (n,) int64
         Grain of each particle (-1 without grains).
     particle_id : ndarray (n,) int64
-        Identity of each particle: its index in the packing after the holes.
+        Identity of each particle (``model.particles.id`` at build time): its index in the
+        packing after the holes, before the Morton order.
     loads : list of SolidLoad
     bond_class_names : list of str
     block_caving : coupling.scenes.block_caving.Scene or None
@@ -237,6 +238,7 @@ def build_scene(scene: sc.Scene) -> BuiltScene:
         if np.isfinite(aperture).any():
             joint_aperture = aperture
     particles = solid.Particles.from_packing(pk, density, info.thickness)
+    particles.id[:] = particle_id  # identity: the index in the packing after the holes
     bonds = solid.Bonds.from_pairs(pairs, bond_class)
     if joint_aperture is not None:
         # Bonds.from_pairs sorts the pairs by (i, j): carry the apertures along

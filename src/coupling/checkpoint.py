@@ -87,45 +87,59 @@ def fluid_balance(flow):
 # generic state of an object
 
 
-def _is_table(v) -> bool:
-    return (
-        dataclasses.is_dataclass(v)
-        and not isinstance(v, type)
-        and all(
-            isinstance(getattr(v, f.name), np.ndarray) or getattr(v, f.name) is None
-            for f in dataclasses.fields(v)
-        )
-    )
-
-
 _SCALARS = (bool, int, float, np.bool_, np.integer, np.floating)
 
 
+def _scalar_kind(v) -> str:
+    if isinstance(v, bool | np.bool_):
+        return "bool"
+    return "int" if isinstance(v, int | np.integer) else "float"
+
+
+def _attributes(obj):
+    """``(name, value)`` of the instance attributes of ``obj`` (``__dict__`` and ``__slots__``)."""
+    names = list(vars(obj)) if hasattr(obj, "__dict__") else []
+    for klass in type(obj).__mro__:
+        slots = getattr(klass, "__slots__", ())
+        for name in (slots,) if isinstance(slots, str) else slots:
+            if name not in names and name not in ("__dict__", "__weakref__"):
+                names.append(name)
+    return [(name, getattr(obj, name)) for name in names if hasattr(obj, name)]
+
+
+def _fields(v):
+    """Field names of a table: a dataclass instance or a named tuple, else None."""
+    if isinstance(v, tuple) and hasattr(v, "_fields"):
+        return list(v._fields)
+    if dataclasses.is_dataclass(v) and not isinstance(v, type):
+        return [f.name for f in dataclasses.fields(v)]
+    return None
+
+
 def _capture(obj, prefix: str, out: dict, meta: dict) -> None:
-    for name, v in vars(obj).items():
+    for name, v in _attributes(obj):
         key = f"{prefix}/{name}"
         if isinstance(v, np.ndarray):
             out[key] = v.copy()
             meta[name] = "array"
         elif isinstance(v, _SCALARS):
-            kind = (
-                "bool"
-                if isinstance(v, bool | np.bool_)
-                else ("int" if isinstance(v, int | np.integer) else "float")
-            )
             out[key] = np.float64(v)
-            meta[name] = kind
+            meta[name] = _scalar_kind(v)
         elif v is None:  # kept as NaN so the set of names does not change (e.g. caches)
             out[key] = np.float64(np.nan)
             meta[name] = "none"
-        elif _is_table(v):
-            fields = []
-            for f in dataclasses.fields(v):
-                a = getattr(v, f.name)
+        elif _fields(v) is not None:
+            kinds = {}
+            for f in _fields(v):
+                a = getattr(v, f)
                 if isinstance(a, np.ndarray):
-                    out[f"{key}/{f.name}"] = a.copy()
-                    fields.append(f.name)
-            meta[name] = {"table": fields}
+                    out[f"{key}/{f}"] = a.copy()
+                    kinds[f] = "array"
+                elif isinstance(a, _SCALARS):
+                    out[f"{key}/{f}"] = np.float64(a)
+                    kinds[f] = _scalar_kind(a)
+            if kinds:
+                meta[name] = {"table": kinds}
         elif isinstance(v, tuple) and v and all(isinstance(a, np.ndarray) for a in v):
             for k, a in enumerate(v):
                 out[f"{key}/{k}"] = a.copy()
@@ -133,29 +147,36 @@ def _capture(obj, prefix: str, out: dict, meta: dict) -> None:
         # anything else is configuration from the scene (laws, walls as given, classes)
 
 
+_CAST = {"bool": bool, "int": int, "float": float}
+
+
+def _restored(value, current):
+    if isinstance(current, np.ndarray):
+        return np.array(value, dtype=current.dtype)
+    return np.array(value)
+
+
 def _restore(obj, prefix: str, state: dict, meta: dict) -> None:
     for name, kind in meta.items():
         key = f"{prefix}/{name}"
+        cur = getattr(obj, name, None)
         if kind == "array":
-            cur = getattr(obj, name, None)
-            dtype = cur.dtype if isinstance(cur, np.ndarray) else None
-            setattr(obj, name, np.array(state[key], dtype=dtype))
-        elif kind in ("bool", "int", "float"):
-            v = float(state[key])
-            setattr(obj, name, {"bool": bool, "int": int, "float": float}[kind](v))
+            setattr(obj, name, _restored(state[key], cur))
+        elif isinstance(kind, str) and kind in _CAST:
+            setattr(obj, name, _CAST[kind](float(state[key])))
         elif kind == "none":
             setattr(obj, name, None)
         elif "table" in kind:
-            cur = getattr(obj, name)
             values = {}
-            for f in dataclasses.fields(cur):
-                if f.name in kind["table"]:
-                    values[f.name] = np.array(
-                        state[f"{key}/{f.name}"], dtype=getattr(cur, f.name).dtype
-                    )
-                elif f.init:
-                    values[f.name] = None
-            setattr(obj, name, type(cur)(**values))
+            for f, fkind in kind["table"].items():
+                v = state[f"{key}/{f}"]
+                values[f] = (
+                    _restored(v, getattr(cur, f)) if fkind == "array" else _CAST[fkind](float(v))
+                )
+            if isinstance(cur, tuple):
+                setattr(obj, name, cur._replace(**values))
+            else:
+                setattr(obj, name, dataclasses.replace(cur, **values))
         elif "tuple" in kind:
             setattr(obj, name, tuple(np.array(state[f"{key}/{k}"]) for k in range(kind["tuple"])))
 

@@ -87,8 +87,6 @@ _BLOCK_CAVING_COLUMNS = {
     "discharged_mass": "m",
     "broken_total": "broken",
     "broken_in_box": "box",
-    "separated_tensile": "tens",
-    "separated_shear": "shear",
     "kinetic_in_box": "ke",
     "present_mass": "present",
     "removed_mass": "removed",
@@ -128,10 +126,9 @@ class SceneRun:
         model = self.built.model
         self.sim = Simulation(model, self.built.pore_fluid, self.built.external_force(0.0))
         self.dt = model.time_step
-        self.particle_id = self.built.particle_id.copy()
-        self.grain_of_id = np.full(int(self.particle_id.max()) + 1, -1, dtype=np.int64)
-        self.grain_of_id[self.particle_id] = self.built.grain
-        self.bond_id = np.arange(model.bonds.n, dtype=np.int64)
+        ids = model.particles.id
+        self.grain_of_id = np.full(int(ids.max()) + 1 if ids.size else 0, -1, dtype=np.int64)
+        self.grain_of_id[ids] = self.built.grain
         self.crack_scan_time = -math.inf
         self._history_step = -1
         self.frames = 0
@@ -193,6 +190,7 @@ class SceneRun:
         if model.track_energy:
             cols += ["kinetic", "stored", "external_work", "dissipated", "balance_error"]
         cols += ["intact", "yielded", "separated", "broken_tensile", "broken_shear"]
+        cols += ["separated_tensile", "separated_shear", "verlet_rebuilds"]
         if self.sim.link is not None:
             cols += ["fluid_mass", "fluid_inflow", "fluid_outflow", "fluid_mass_error", "remeshes"]
         return cols
@@ -284,13 +282,16 @@ class SceneRun:
                 dissipated=e.dissipated,
                 balance_error=e.balance_error,
             )
-        failed = b.state != solid.INTACT
+        c = model.counters
         row.update(
-            intact=float(np.count_nonzero(~failed)),
+            intact=float(np.count_nonzero(b.state == solid.INTACT)),
             yielded=float(np.count_nonzero(b.state == solid.YIELDED)),
             separated=float(np.count_nonzero(b.state == solid.SEPARATED)),
-            broken_tensile=float(np.count_nonzero(failed & (b.mode == solid.MODE_TENSILE))),
-            broken_shear=float(np.count_nonzero(failed & (b.mode == solid.MODE_SHEAR))),
+            broken_tensile=float(c.bonds_yielded_tensile),
+            broken_shear=float(c.bonds_yielded_shear),
+            separated_tensile=float(c.bonds_separated_tensile),
+            separated_shear=float(c.bonds_separated_shear),
+            verlet_rebuilds=float(c.verlet_rebuilds),
         )
         link = self.sim.link
         if link is not None:
@@ -330,9 +331,9 @@ class SceneRun:
             cols["y"].append(mid[:, 1])
             cols["mode"].append(b.mode[new])
             cols["state"].append(np.full(new.size, state, dtype=np.int8))
-            cols["bond"].append(self.bond_id[new])
-            cols["i"].append(self.particle_id[b.i[new]])
-            cols["j"].append(self.particle_id[b.j[new]])
+            cols["bond"].append(b.id[new])
+            cols["i"].append(p.id[b.i[new]])
+            cols["j"].append(p.id[b.j[new]])
         table = {k: np.concatenate(v) for k, v in cols.items()}
         order = np.lexsort((table["bond"], table["time"]))
         self.writer.add_cracks({k: v[order] for k, v in table.items()})
@@ -350,10 +351,7 @@ class SceneRun:
         model = self.sim.model
         step = model.step_count
         if step > self.opening:
-            keep = d.collect(model, remove=self.sim.remove_particles)
-            if keep is not None:
-                self.particle_id = self.particle_id[keep]
-                self.bond_id = d.bond_id.astype(np.int64)
+            d.collect(model, remove=self.sim.remove_particles)
         d.sample(model)
         if step == self.opening:
             model.local_damping = 0.0  # free dynamics from the opening on
@@ -377,7 +375,7 @@ class SceneRun:
         model = self.sim.model
         p, b = model.particles, model.bonds
         fields = self.writer.fields
-        parts = {"position": p.position, "id": self.particle_id}
+        parts = {"position": p.position, "id": p.id}
         if "velocity" in fields:
             parts["velocity"] = p.velocity
         if "spin" in fields:
@@ -385,7 +383,7 @@ class SceneRun:
         if "radius" in fields:
             parts["radius"] = p.radius
         if "grain" in fields:
-            ids = self.particle_id
+            ids = p.id
             parts["grain"] = lambda: self.grain_of_id[ids]
         frame = {"time": model.time, "step": model.step_count, "particles": parts}
         if "bonds" in fields:
@@ -408,8 +406,6 @@ class SceneRun:
     def state(self) -> dict:
         """The complete state for a checkpoint: simulation, runner and scene driver."""
         st = ckp.simulation_state(self.sim)
-        st["run/particle_id"] = self.particle_id.copy()
-        st["run/bond_id"] = self.bond_id.copy()
         st["run/crack_scan_time"] = np.float64(self.crack_scan_time)
         st["run/history_step"] = np.int64(self._history_step)
         st["run/frames"] = np.int64(self.frames)
@@ -422,8 +418,6 @@ class SceneRun:
     def load_state(self, state: dict) -> None:
         """Restore a checkpoint written by `state`."""
         ckp.restore_simulation(self.sim, state)
-        self.particle_id = np.array(state["run/particle_id"], dtype=np.int64)
-        self.bond_id = np.array(state["run/bond_id"], dtype=np.int64)
         self.crack_scan_time = float(state["run/crack_scan_time"])
         self._history_step = int(state["run/history_step"])
         self.frames = int(state["run/frames"])

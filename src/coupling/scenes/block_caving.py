@@ -830,7 +830,7 @@ def from_results(results) -> tuple[Scene, CaseResult, Snapshot]:
         "m": h["discharged_mass"],
         "broken": h["broken_total"],
         "box": h["broken_in_box"],
-        "tens": h["separated_tensile"],
+        "tens": h["separated_tensile"],  # the model's counters: removed bonds included
         "shear": h["separated_shear"],
         "yield": h["yielded"],
         "ke": h["kinetic_in_box"],
