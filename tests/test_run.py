@@ -330,3 +330,141 @@ def test_block_caving_scene_runs_the_same_case_as_run_case(tmp_path):
         assert np.allclose(h["present_mass"] + h["removed_mass"], ref.box_mass, rtol=1e-12)
         _, case, _ = bcv.from_results(r)
         assert case.flow_rate() == ref.flow_rate()
+
+
+LOADED = """
+[scene]
+name = "loaded"
+thickness = 0.01
+
+[packing]
+kind = "triangular"
+radius = 1e-3
+nx = 8
+ny = 6
+
+[material]
+kind = "continuum"
+young = 30e9
+poisson = 0.2
+density = 2600.0
+
+[[boundary]]
+region = { kind = "box" }
+force = [0.0, -30.0]
+scale = { kind = "ramp", value = 1.0, duration = 4e-6, initial = 0.5 }
+
+[output]
+every = 50
+history_every = 10
+
+[run]
+steps = 200
+control_interval = 7
+"""
+
+
+def test_time_dependent_loads_give_the_momentum_of_their_impulse(tmp_path):
+    # no holds, no gravity: internal forces cancel, so the momentum after N steps is
+    # dt * (sum over steps of the load in force), the load updated every control interval
+    result = runner.SceneRun(_scene(LOADED), LOADED, str(tmp_path / "l.h5")).run()
+    with output.open_results(result.path) as r:
+        dt = float(r.attrs["time_step"])
+        last = r.frame(-1)
+    scene = _scene(LOADED)
+    fn = scene.boundary[0].scale
+    total = 0.0
+    for s in range(200):
+        t_update = (s // 7) * 7 * dt  # the load set at the last control step
+        total += dt * (-30.0) * fn(t_update)
+    from particle_lattice.coupling import build
+
+    mass = build.build_scene(scene).model.particles.mass
+    v = last["particles"]["velocity"]
+    momentum = float(np.sum(mass * v[:, 1]))
+    assert momentum == pytest.approx(total, rel=1e-10)
+    assert float(np.sum(mass * v[:, 0])) == pytest.approx(0.0, abs=1e-12 * abs(total))
+
+
+DAMPED = """
+[scene]
+name = "damped"
+thickness = 0.01
+
+[packing]
+kind = "square"
+radius = 1e-3
+nx = 6
+ny = 6
+
+[material]
+kind = "micro"
+normal_stiffness = 1e7
+shear_stiffness = 5e6
+density = 2600.0
+
+[gravity]
+acceleration = [0.0, -1000.0]
+
+[damping]
+local = 0.5
+until = 2e-4
+
+[[boundary]]
+region = { kind = "strip", side = "bottom", width = 1e-4 }
+hold = "all"
+
+[output]
+every = 100
+history_every = 10
+
+[run]
+end_time = 5e-4
+"""
+
+
+def test_local_damping_is_switched_off_at_its_time(tmp_path):
+    result = runner.SceneRun(_scene(DAMPED), DAMPED, str(tmp_path / "d.h5")).run()
+    with output.open_results(result.path) as r:
+        h = r.history()
+        dt = float(r.attrs["time_step"])
+    before = h["time"] < 2e-4
+    after = h["time"] > 2e-4 + 2 * dt
+    # the only dissipation is the local damping: it grows until 2e-4 s and stops there
+    grew = h["dissipated"][before]
+    assert grew[1] > 0.0
+    assert grew[-1] > 1.5 * grew[1]
+    d_after = h["dissipated"][after]
+    assert np.ptp(d_after) <= 1e-12 * d_after[0]
+    assert abs(h["balance_error"][-1]) < 1e-6 * h["external_work"][-1]
+
+
+def test_a_saturated_scene_restarts_bit_for_bit_with_the_implicit_fluid(tmp_path):
+    from particle_lattice.coupling.examples import example_text
+
+    text = (
+        example_text("saturated-column")
+        .replace("ny = 40", "ny = 10")
+        .replace("end_time = 0.1", "steps = 120")
+        .replace("interval = 5e-3", "every = 20\ncheckpoint_every = 2")
+    )
+    ref = runner.SceneRun(_scene(text), text, str(tmp_path / "a.h5")).run()
+    run = runner.SceneRun(_scene(text), text, str(tmp_path / "b.h5"))
+    trigger, action = run.sim._actions[-1]
+
+    def stopping(view):
+        if run.frames + 1 >= 4:  # an interrupt between two regular checkpoints
+            run.request_stop()
+        action(view)
+
+    run.sim._actions[-1] = (trigger, stopping)
+    assert run.run().status == "interrupted"
+    again = runner.SceneRun.restart(str(tmp_path / "b.h5")).run()
+    assert again.steps == ref.steps == 120
+    assert _same_results(tmp_path / "a.h5", tmp_path / "b.h5") == []
+    with output.open_results(ref.path) as r:
+        h = r.history()
+        p = r.frame(-1)["fluid"]["pressure"]
+    # the load went into the pore pressure, and the fluid's books close to round-off
+    assert p.max() > 1e5
+    assert np.all(np.abs(h["fluid_mass_error"]) < 1e-12 * h["fluid_mass"])

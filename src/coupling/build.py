@@ -266,6 +266,7 @@ def build_scene(scene: sc.Scene) -> BuiltScene:
             solid.BondClassTable.from_classes(classes),
             rotation=info.rotation,
             viscosity=True,
+            thickness=info.thickness,
             gravity=gravity,
             local_damping=damping,
             track_energy=out.energy,
@@ -294,6 +295,8 @@ def build_scene(scene: sc.Scene) -> BuiltScene:
         pore = _pore_fluid(scene, x, joint_aperture)
     built = BuiltScene(scene, model, pore, grain, particle_id, loads, names)
     run = scene.run
+    if pore is not None:
+        return built  # the coupled limit is set with the fluid (`coupling.SceneRun`)
     if run.time_step is not None:
         try:
             model.set_time_step(run.time_step)

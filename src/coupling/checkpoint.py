@@ -116,35 +116,74 @@ def _fields(v):
     return None
 
 
+def _is_scalar_tuple(v) -> bool:
+    return (
+        isinstance(v, tuple)
+        and not hasattr(v, "_fields")
+        and all(isinstance(x, _SCALARS) for x in v)
+    )
+
+
+def _is_state_object(v) -> bool:
+    """An object of this project that holds state in attributes (not a table, not a cache)."""
+    cls = type(v)
+    return (
+        cls.__module__.startswith("particle_lattice.")
+        and cls.__name__ not in _CACHES
+        and _fields(v) is None
+        and not isinstance(v, type)
+        and (hasattr(v, "__dict__") or hasattr(cls, "__slots__"))
+    )
+
+
+# classes that hold only caches of values derived from the state (rebuilt on demand; the
+# run drops them at every checkpoint, see `drop_caches`)
+_CACHES = ("Solver",)
+
+
+def _capture_value(v, key: str, out: dict):
+    """Store ``v`` under ``key``; return its meta description, or None if it is not state."""
+    if isinstance(v, np.ndarray):
+        out[key] = v.copy()
+        return "array"
+    if isinstance(v, _SCALARS):
+        out[key] = np.float64(v)
+        return _scalar_kind(v)
+    if v is None:  # kept as NaN so the set of names does not change (e.g. caches)
+        out[key] = np.float64(np.nan)
+        return "none"
+    if _is_scalar_tuple(v):
+        out[key] = np.array([float(x) for x in v])
+        return {"scalars": [_scalar_kind(x) for x in v]}
+    if _fields(v) is not None:
+        kinds = {}
+        for f in _fields(v):
+            a = getattr(v, f)
+            if isinstance(a, (np.ndarray, *_SCALARS)) or a is None or _is_scalar_tuple(a):
+                kinds[f] = _capture_value(a, f"{key}/{f}", out)
+        return {"table": kinds} if kinds else None
+    if isinstance(v, dict) and all(isinstance(x, _SCALARS) for x in v.values()):
+        kinds = {}
+        for name, x in v.items():
+            out[f"{key}/{name}"] = np.float64(x)
+            kinds[str(name)] = _scalar_kind(x)
+        return {"dict": kinds}
+    if isinstance(v, tuple) and v and all(isinstance(a, np.ndarray) for a in v):
+        for k, a in enumerate(v):
+            out[f"{key}/{k}"] = a.copy()
+        return {"tuple": len(v)}
+    if _is_state_object(v):
+        sub: dict = {}
+        _capture(v, key, out, sub)
+        return {"object": sub}
+    return None  # configuration from the scene (laws, walls as given, conditions), or caches
+
+
 def _capture(obj, prefix: str, out: dict, meta: dict) -> None:
     for name, v in _attributes(obj):
-        key = f"{prefix}/{name}"
-        if isinstance(v, np.ndarray):
-            out[key] = v.copy()
-            meta[name] = "array"
-        elif isinstance(v, _SCALARS):
-            out[key] = np.float64(v)
-            meta[name] = _scalar_kind(v)
-        elif v is None:  # kept as NaN so the set of names does not change (e.g. caches)
-            out[key] = np.float64(np.nan)
-            meta[name] = "none"
-        elif _fields(v) is not None:
-            kinds = {}
-            for f in _fields(v):
-                a = getattr(v, f)
-                if isinstance(a, np.ndarray):
-                    out[f"{key}/{f}"] = a.copy()
-                    kinds[f] = "array"
-                elif isinstance(a, _SCALARS):
-                    out[f"{key}/{f}"] = np.float64(a)
-                    kinds[f] = _scalar_kind(a)
-            if kinds:
-                meta[name] = {"table": kinds}
-        elif isinstance(v, tuple) and v and all(isinstance(a, np.ndarray) for a in v):
-            for k, a in enumerate(v):
-                out[f"{key}/{k}"] = a.copy()
-            meta[name] = {"tuple": len(v)}
-        # anything else is configuration from the scene (laws, walls as given, classes)
+        kind = _capture_value(v, f"{prefix}/{name}", out)
+        if kind is not None:
+            meta[name] = kind
 
 
 _CAST = {"bool": bool, "int": int, "float": float}
@@ -156,29 +195,55 @@ def _restored(value, current):
     return np.array(value)
 
 
+def _restored_value(kind, key: str, state: dict, current):
+    if kind == "array":
+        return _restored(state[key], current)
+    if isinstance(kind, str) and kind in _CAST:
+        return _CAST[kind](float(state[key]))
+    if kind == "none":
+        return None
+    if "scalars" in kind:
+        return tuple(_CAST[k](float(x)) for k, x in zip(kind["scalars"], state[key], strict=True))
+    if "table" in kind:
+        values = {
+            f: _restored_value(fk, f"{key}/{f}", state, getattr(current, f))
+            for f, fk in kind["table"].items()
+        }
+        if isinstance(current, tuple):
+            return current._replace(**values)
+        return dataclasses.replace(current, **values)
+    if "dict" in kind:
+        return {k: _CAST[fk](float(state[f"{key}/{k}"])) for k, fk in kind["dict"].items()}
+    if "tuple" in kind:
+        return tuple(np.array(state[f"{key}/{k}"]) for k in range(kind["tuple"]))
+    raise AssertionError(kind)
+
+
 def _restore(obj, prefix: str, state: dict, meta: dict) -> None:
     for name, kind in meta.items():
         key = f"{prefix}/{name}"
         cur = getattr(obj, name, None)
-        if kind == "array":
-            setattr(obj, name, _restored(state[key], cur))
-        elif isinstance(kind, str) and kind in _CAST:
-            setattr(obj, name, _CAST[kind](float(state[key])))
-        elif kind == "none":
-            setattr(obj, name, None)
-        elif "table" in kind:
-            values = {}
-            for f, fkind in kind["table"].items():
-                v = state[f"{key}/{f}"]
-                values[f] = (
-                    _restored(v, getattr(cur, f)) if fkind == "array" else _CAST[fkind](float(v))
-                )
-            if isinstance(cur, tuple):
-                setattr(obj, name, cur._replace(**values))
-            else:
-                setattr(obj, name, dataclasses.replace(cur, **values))
-        elif "tuple" in kind:
-            setattr(obj, name, tuple(np.array(state[f"{key}/{k}"]) for k in range(kind["tuple"])))
+        if isinstance(kind, dict) and "object" in kind:
+            _restore(cur, key, state, kind["object"])  # in place
+        else:
+            setattr(obj, name, _restored_value(kind, key, state, cur))
+
+
+def drop_caches(sim) -> None:
+    """Drop the fluid solver's caches (factorisations, patterns, spectral estimates).
+
+    A checkpoint cannot hold a sparse factorisation, so `coupling.SceneRun` drops these caches
+    at every frame (where checkpoints are taken), and a restarted run starts without them: both
+    then continue from the same state, and the implicit fluid scheme refactorises at the same
+    step in both.
+    """
+    link = getattr(sim, "link", None)
+    if link is None:
+        return
+    flow = link.flow
+    solver = getattr(flow, "_solver", None)
+    if solver is not None:
+        flow._solver = type(solver)()
 
 
 def _meta_array(meta: dict) -> np.ndarray:
@@ -196,15 +261,10 @@ def simulation_state(sim) -> dict:
     _capture(sim.model, "model", out, meta)
     out["model/@meta"] = _meta_array(meta)
     out["sim/external_force"] = np.array(sim.external_force, dtype=float)
-    if sim.link is not None:
-        from .simulation import _FluidLink  # noqa: F401 - documents what is captured
-
+    if sim.link is not None:  # the exchange's state, the flow (its state, scheme) inside it
         lmeta: dict = {}
         _capture(sim.link, "link", out, lmeta)
         out["link/@meta"] = _meta_array(lmeta)
-        fmeta: dict = {}
-        _capture(sim.link.flow, "flow", out, fmeta)
-        out["flow/@meta"] = _meta_array(fmeta)
     return out
 
 
@@ -214,4 +274,4 @@ def restore_simulation(sim, state: dict) -> None:
     sim.external_force = np.array(state["sim/external_force"], dtype=float)
     if sim.link is not None:
         _restore(sim.link, "link", state, _meta(state, "link/@meta"))
-        _restore(sim.link.flow, "flow", state, _meta(state, "flow/@meta"))
+    drop_caches(sim)

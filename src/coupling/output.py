@@ -147,9 +147,13 @@ MAX_RANK = 4  # rank of the arrays a checkpoint can hold
 
 @dataclass(frozen=True)
 class CheckpointEntry:
-    """One array of the checkpoint state: its dtype (the shape is stored with each write)."""
+    """One array of the checkpoint state: dtype and size of the example (chunking hint).
+
+    The shape is stored with each write (arrays may change size during a run).
+    """
 
     dtype: str
+    size: int = 1
 
 
 def state_template(state: dict) -> dict:
@@ -159,7 +163,7 @@ def state_template(state: dict) -> dict:
         a = np.asarray(value)
         if a.ndim > MAX_RANK:
             raise ValueError(f"checkpoint array {name!r} has rank {a.ndim} > {MAX_RANK}")
-        out[name] = CheckpointEntry(a.dtype.str)
+        out[name] = CheckpointEntry(a.dtype.str, int(a.size))
     return out
 
 
@@ -325,7 +329,7 @@ class ResultWriter:
                 sg = cp.create_group(f"slot{slot}")
                 sg.create_dataset("shapes", shape=(len(names), MAX_RANK + 1), dtype="i8")
                 for name, e in self.checkpoint_template.items():
-                    self._extendable(sg, name, e.dtype, rows_hint=CHUNK_ROWS)
+                    self._extendable(sg, name, e.dtype, rows_hint=max(e.size, 64))
 
     # --- writing ---------------------------------------------------------------------------
     @staticmethod

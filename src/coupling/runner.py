@@ -124,7 +124,20 @@ class SceneRun:
         self._stop_requested = False
         self.built = bld.build_scene(scene)
         model = self.built.model
-        self.sim = Simulation(model, self.built.pore_fluid, self.built.external_force(0.0))
+        fluid = self.built.pore_fluid
+        run = scene.run
+        try:
+            self.sim = Simulation(
+                model,
+                fluid,
+                self.built.external_force(0.0),
+                time_step=None if fluid is None else run.time_step,
+            )
+        except solid.UnstableTimeStep as exc:
+            raise sc.SceneError("run.time_step", str(exc)) from None
+        if fluid is not None and run.time_step is None:
+            # the coupled stable limit includes the undrained stiffness of the pore fluid
+            self.sim.auto_time_step(run.safety)
         self.dt = model.time_step
         ids = model.particles.id
         self.grain_of_id = np.full(int(ids.max()) + 1 if ids.size else 0, -1, dtype=np.int64)
@@ -402,6 +415,9 @@ class SceneRun:
     def _write_frame(self) -> None:
         self.writer.write_frame(self.frame_data())
         self.frames = self.writer.frames_written
+        # every frame may carry a checkpoint (on Ctrl-C too), and a restart starts without
+        # the fluid solver's caches: drop them at every frame, so both runs go on alike
+        ckp.drop_caches(self.sim)
 
     def state(self) -> dict:
         """The complete state for a checkpoint: simulation, runner and scene driver."""
