@@ -120,10 +120,13 @@ class _Progress:
         eta = (end_step - step) / rate if rate > 0 else float("nan")
         if self.mode == "bar":
             if self.bar is None:
+                import shutil
+
                 from tqdm import tqdm
 
+                width = shutil.get_terminal_size((100, 24)).columns or 100
                 self.bar = tqdm(
-                    total=end_step, initial=step, unit="step", file=self.stream, dynamic_ncols=True
+                    total=end_step, initial=step, unit="step", file=self.stream, ncols=width
                 )
             self.bar.update(step - self.bar.n)
             self.bar.set_postfix_str(f"t = {t:.4g} of {end_time:.4g} s", refresh=False)
