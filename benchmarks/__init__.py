@@ -12,4 +12,5 @@ BENCHMARK_MODULES: tuple[str, ...] = (
     "bench_geometry",
     "bench_coupled",
     "bench_threads",
+    "bench_output",
 )

@@ -410,7 +410,9 @@ def _material(cfg: BlockCavingConfig, density: float, radii: np.ndarray):
     return law, bond
 
 
-def make_model(scene: Scene, density_factor: float = 1.0) -> solid.LatticeModel:
+def make_model(
+    scene: Scene, density_factor: float = 1.0, track_energy: bool = False
+) -> solid.LatticeModel:
     """The scene as a `solid.LatticeModel` at rest, door closed until ``settle_time``.
 
     Parameters
@@ -418,6 +420,8 @@ def make_model(scene: Scene, density_factor: float = 1.0) -> solid.LatticeModel:
     scene : Scene
     density_factor : float
         Elemental density relative to ``config.density`` (case 2: 10), same bond strength.
+    track_energy : bool
+        Keep the energy ledger (`solid.LatticeModel.energy`); it does not change the motion.
     """
     cfg = scene.config
     density = cfg.density * density_factor
@@ -437,6 +441,7 @@ def make_model(scene: Scene, density_factor: float = 1.0) -> solid.LatticeModel:
         walls=scene.walls(cfg.settle_time),
         skin=cfg.skin * cfg.radius_min,
         parallel=scene.n >= 4096,
+        track_energy=track_energy,
     )
 
 
@@ -462,6 +467,154 @@ def _removable(model, grain_diameter: float, depth: float) -> np.ndarray:
     n_comp = int(comp.max()) + 1
     all_below = np.bincount(comp, weights=(~below).astype(float), minlength=n_comp) == 0
     return all_below[comp]
+
+
+_REC_KEYS = ("t", "m", "broken", "box", "tens", "shear", "yield", "ke", "present", "removed")
+
+
+class Discharge:
+    """The measurements of a block-caving run and its collector (see the module docstring).
+
+    `run_case` and the scene-file driver (`coupling.runner`) share it, so both take the same
+    samples, remove the same fragments and stop on the same plateau. Call `sample` at every
+    sample step, `collect` (after the opening) before it, and `plateau_reached` after it.
+    `state` / `load_state` hold everything it keeps between samples (for checkpoints).
+
+    Parameters
+    ----------
+    scene : Scene
+    model : solid.LatticeModel
+        The model of the case, at rest before the first sample.
+    density_factor : float
+    label : str
+    """
+
+    def __init__(self, scene: Scene, model: solid.LatticeModel, density_factor=1.0, label=""):
+        self.scene = scene
+        self.density_factor = float(density_factor)
+        self.label = label
+        self.t_open = scene.config.settle_time
+        self.dt = model.time_step
+        self.box_mass = float(model.particles.mass.sum())
+        self.removed_mass = 0.0
+        # total, in box, tensile, shear of removed separated bonds
+        self.removed_broken = np.zeros(4)
+        self.seen_separated = np.zeros(model.bonds.n, dtype=bool)
+        self.bond_id = np.arange(model.bonds.n)  # original bond index of each current bond
+        self.in_box_flag = np.zeros(model.bonds.n, dtype=bool)
+        self.grain = scene.grain.copy()
+        self.gone = np.zeros(model.particles.n, dtype=bool)
+        self.y_out = -0.5 * scene.grain_diameter  # a disk below this is discharged
+        self.rec: dict[str, list] = {k: [] for k in _REC_KEYS}
+        self.n_removals = 0
+
+    def sample(self, model: solid.LatticeModel) -> None:
+        """Record one sample of the current state."""
+        p, b = model.particles, model.bonds
+        rec = self.rec
+        y = p.position[:, 1]
+        sep = b.state == solid.SEPARATED
+        new = sep & ~self.seen_separated[self.bond_id]
+        if new.any():
+            mid = 0.5 * (y[b.i[new]] + y[b.j[new]])
+            self.in_box_flag[self.bond_id[new]] = mid > 0.0
+            self.seen_separated[self.bond_id[new]] = True
+        rec["t"].append(model.time)
+        self.gone[:] |= y < self.y_out  # latched: a disk that has passed out stays discharged
+        rec["m"].append(self.removed_mass + float(p.mass[self.gone].sum()))
+        rec["broken"].append(int(sep.sum()) + self.removed_broken[0])
+        rec["box"].append(int(np.count_nonzero(self.in_box_flag)))
+        rec["tens"].append(
+            int(np.count_nonzero(sep & (b.mode == solid.MODE_TENSILE))) + self.removed_broken[2]
+        )
+        rec["shear"].append(
+            int(np.count_nonzero(sep & (b.mode == solid.MODE_SHEAR))) + self.removed_broken[3]
+        )
+        rec["yield"].append(int(np.count_nonzero(b.state == solid.YIELDED)))
+        inb = y > 0.0
+        v = p.velocity[inb]
+        ke = 0.5 * float(np.sum(p.mass[inb] * np.einsum("ij,ij->i", v, v)))
+        ke += 0.5 * float(np.sum(p.inertia[inb] * p.spin[inb] ** 2))
+        rec["ke"].append(ke)
+        rec["present"].append(float(p.mass.sum()))
+        rec["removed"].append(self.removed_mass)
+
+    def removable(self, model: solid.LatticeModel) -> np.ndarray:
+        """Mask of the disks the collector takes now."""
+        return _removable(model, self.scene.grain_diameter, self.scene.config.removal_depth)
+
+    def collect(self, model: solid.LatticeModel, remove=None) -> np.ndarray | None:
+        """Take the fragments below the collector depth out of ``model``, in place.
+
+        ``remove(index)`` removes the particles (default `solid.LatticeModel.remove_particles`;
+        a simulation passes its own). Returns the kept mask, or None if nothing was removed.
+        """
+        mask = self.removable(model)
+        if not mask.any():
+            return None
+        b = model.bonds
+        cut = mask[b.i] | mask[b.j]
+        cut_sep = cut & (b.state == solid.SEPARATED)
+        self.removed_broken[0] += np.count_nonzero(cut_sep)
+        self.removed_broken[2] += np.count_nonzero(cut_sep & (b.mode == solid.MODE_TENSILE))
+        self.removed_broken[3] += np.count_nonzero(cut_sep & (b.mode == solid.MODE_SHEAR))
+        self.removed_mass += float(model.particles.mass[mask].sum())
+        keep = ~mask
+        self.bond_id = self.bond_id[keep[b.i] & keep[b.j]]
+        self.grain = self.grain[keep]
+        self.gone = self.gone[keep]
+        (remove or model.remove_particles)(np.flatnonzero(mask))
+        self.n_removals += 1
+        return keep
+
+    def result(self) -> CaseResult:
+        """The time series so far as a `CaseResult` (without snapshots and run figures)."""
+        return _result(
+            self.rec, self.scene, self.label, self.density_factor, self.t_open, self.dt,
+            self.box_mass,
+        )  # fmt: skip
+
+    def plateau_reached(self, stop_after: float) -> bool:
+        """Whether the discharge has been on a plateau for ``stop_after`` [s], at rest."""
+        if not math.isfinite(stop_after):
+            return False
+        partial = self.result()
+        plat = partial.plateau(self.scene.config.plateau_tolerance, stop_after)
+        return plat is not None and self.rec["ke"][-1] < 1e-3 * max(partial.potential_scale, 1e-30)
+
+    # checkpoints ---------------------------------------------------------------------------
+    _ARRAYS = ("removed_broken", "seen_separated", "bond_id", "in_box_flag", "grain", "gone")
+
+    def state(self) -> dict:
+        """Everything kept between samples, as arrays (names without a prefix)."""
+        out = {name: getattr(self, name).copy() for name in self._ARRAYS}
+        out["removed_mass"] = np.float64(self.removed_mass)
+        out["n_removals"] = np.int64(self.n_removals)
+        for k in _REC_KEYS:
+            out[f"rec_{k}"] = np.asarray(self.rec[k], dtype=np.float64)
+        return out
+
+    def load_state(self, state: dict) -> None:
+        """Restore what `state` returned."""
+        for name in self._ARRAYS:
+            setattr(self, name, np.array(state[name], dtype=getattr(self, name).dtype))
+        self.removed_mass = float(state["removed_mass"])
+        self.n_removals = int(state["n_removals"])
+        ints = ("broken", "box", "tens", "shear", "yield")
+        for k in _REC_KEYS:
+            values = np.asarray(state[f"rec_{k}"]).tolist()
+            if k in ("box", "yield"):
+                values = [int(v) for v in values]
+            elif k in ints:
+                values = [float(v) for v in values]
+            self.rec[k] = values
+
+
+def sample_steps(config: BlockCavingConfig, dt: float) -> tuple[int, int]:
+    """``(steps per sample, step of the opening)`` for the time step ``dt`` [s]."""
+    steps_per_sample = max(1, int(round(config.sample_interval / dt)))
+    n_settle = int(math.ceil(config.settle_time / dt - 1e-9))
+    return steps_per_sample, n_settle
 
 
 def run_case(
@@ -494,71 +647,24 @@ def run_case(
     model = make_model(scene, density_factor)
     t_open = cfg.settle_time
     dt = model.time_step
-    grain = scene.grain.copy()
-    box_mass = float(model.particles.mass.sum())
-    removed_mass = 0.0
-    removed_broken = np.zeros(4)  # total, in box, tensile, shear of removed separated bonds
-    broken_box_total = 0  # separated bonds whose midpoint was above y = 0 when first seen
-    seen_separated = np.zeros(model.bonds.n, dtype=bool)
-    bond_id = np.arange(model.bonds.n)  # original bond index of each current bond
-    in_box_flag = np.zeros(model.bonds.n, dtype=bool)
-    rec: dict[str, list] = {
-        k: []
-        for k in ("t", "m", "broken", "box", "tens", "shear", "yield", "ke", "present", "removed")
-    }
+    rec = Discharge(scene, model, density_factor, label)
     snapshots: dict[str, Snapshot] = {}
-    outside_before_open = 0
-    n_removals = 0
 
     def snap(name):
         p = model.particles
-        snapshots[name] = Snapshot(model.time, p.position.copy(), p.radius.copy(), grain.copy())
+        snapshots[name] = Snapshot(model.time, p.position.copy(), p.radius.copy(), rec.grain.copy())
 
-    def sample():
-        nonlocal broken_box_total, gone
-        p, b = model.particles, model.bonds
-        y = p.position[:, 1]
-        sep = b.state == solid.SEPARATED
-        new = sep & ~seen_separated[bond_id]
-        if new.any():
-            mid = 0.5 * (y[b.i[new]] + y[b.j[new]])
-            in_box_flag[bond_id[new]] = mid > 0.0
-            seen_separated[bond_id[new]] = True
-        broken_box_total = int(np.count_nonzero(in_box_flag))
-        rec["t"].append(model.time)
-        gone[:] |= y < y_out  # latched: a disk that has passed out stays discharged
-        rec["m"].append(removed_mass + float(p.mass[gone].sum()))
-        rec["broken"].append(int(sep.sum()) + removed_broken[0])
-        rec["box"].append(broken_box_total)
-        rec["tens"].append(
-            int(np.count_nonzero(sep & (b.mode == solid.MODE_TENSILE))) + removed_broken[2]
-        )
-        rec["shear"].append(
-            int(np.count_nonzero(sep & (b.mode == solid.MODE_SHEAR))) + removed_broken[3]
-        )
-        rec["yield"].append(int(np.count_nonzero(b.state == solid.YIELDED)))
-        inb = y > 0.0
-        v = p.velocity[inb]
-        ke = 0.5 * float(np.sum(p.mass[inb] * np.einsum("ij,ij->i", v, v)))
-        ke += 0.5 * float(np.sum(p.inertia[inb] * p.spin[inb] ** 2))
-        rec["ke"].append(ke)
-        rec["present"].append(float(p.mass.sum()))
-        rec["removed"].append(removed_mass)
-
-    y_out = -0.5 * scene.grain_diameter  # a disk below this is discharged
-    gone = np.zeros(model.particles.n, dtype=bool)
     t_wall = _time.perf_counter()
-    steps_per_sample = max(1, int(round(cfg.sample_interval / dt)))
+    steps_per_sample, n_settle = sample_steps(cfg, dt)
     snap("initial")
-    sample()
+    rec.sample(model)
     # --- settling, door closed, local damping on -------------------------------------------
-    n_settle = int(math.ceil(t_open / dt - 1e-9))
     while model.step_count < n_settle:
         model.step(min(steps_per_sample, n_settle - model.step_count))
-        sample()
+        rec.sample(model)
     x, y = model.particles.position[:, 0], model.particles.position[:, 1]
     outside_before_open = int(np.count_nonzero((x < 0) | (x > scene.width) | (y < 0)))
-    settled_ke = rec["ke"][-1]
+    settled_ke = rec.rec["ke"][-1]
     snap("settled")
     model.local_damping = 0.0  # free dynamics from the opening on
     # --- flow -----------------------------------------------------------------------------
@@ -566,22 +672,8 @@ def run_case(
     next_snap = t_open + cfg.snapshot_interval
     while model.time < t_end - 0.5 * dt:
         model.step(steps_per_sample)
-        remove = _removable(model, scene.grain_diameter, cfg.removal_depth)
-        if remove.any():
-            b = model.bonds
-            cut = remove[b.i] | remove[b.j]
-            cut_sep = cut & (b.state == solid.SEPARATED)
-            removed_broken[0] += np.count_nonzero(cut_sep)
-            removed_broken[2] += np.count_nonzero(cut_sep & (b.mode == solid.MODE_TENSILE))
-            removed_broken[3] += np.count_nonzero(cut_sep & (b.mode == solid.MODE_SHEAR))
-            removed_mass += float(model.particles.mass[remove].sum())
-            keep = ~remove
-            bond_id = bond_id[keep[b.i] & keep[b.j]]
-            grain = grain[keep]
-            gone = gone[keep]
-            model = remove_particles(model, keep)
-            n_removals += 1
-        sample()
+        rec.collect(model)
+        rec.sample(model)
         if model.time >= next_snap - 0.5 * dt:
             snap(f"t={model.time - t_open:.2f}")
             next_snap += cfg.snapshot_interval
@@ -590,24 +682,21 @@ def run_case(
                     {
                         "label": label,
                         "time": model.time - t_open,
-                        "discharged": rec["m"][-1],
-                        "broken": rec["broken"][-1],
+                        "discharged": rec.rec["m"][-1],
+                        "broken": rec.rec["broken"][-1],
                     }
                 )
-        if math.isfinite(stop_after):
-            partial = _result(rec, scene, label, density_factor, t_open, dt, box_mass)
-            plat = partial.plateau(cfg.plateau_tolerance, stop_after)
-            if plat is not None and rec["ke"][-1] < 1e-3 * max(partial.potential_scale, 1e-30):
-                break
+        if rec.plateau_reached(stop_after):
+            break
     snap("final")
-    res = _result(rec, scene, label, density_factor, t_open, dt, box_mass)
+    res = rec.result()
     res.snapshots = snapshots
     res.outside_before_open = outside_before_open
     res.steps = model.step_count
     res.contact_rebuilds = model.counters.verlet_rebuilds
     res.wall_s = _time.perf_counter() - t_wall
     res.settled_kinetic = settled_ke
-    res.n_removals = n_removals
+    res.n_removals = rec.n_removals
     return res
 
 
@@ -702,3 +791,105 @@ def arch_geometry(snapshot: Snapshot, scene: Scene, column: float | None = None)
 def with_size(config: BlockCavingConfig, n_particles: int) -> BlockCavingConfig:
     """The same scene parameters at another particle count."""
     return replace(config, n_particles=int(n_particles))
+
+
+def from_results(results) -> tuple[Scene, CaseResult, Snapshot]:
+    """The scene, the time series and the last state of a block-caving result file.
+
+    ``results`` is a `coupling.output.ResultFile` written by ``plm run`` from a scene with a
+    ``[block_caving]`` table; the scene is rebuilt from frame 0 and the stored box geometry,
+    the series from the history (one row per sample), so `CaseResult.plateau`,
+    `CaseResult.flow_rate` and `arch_geometry` give the figures of docs/block_caving.md.
+    """
+    from particle_lattice.coupling import build
+    from particle_lattice.coupling import scene as sc
+
+    attrs = results.attrs
+    if "block_caving_door" not in attrs:
+        raise ValueError(f"{results.path} is not the result of a block-caving scene")
+    spec = sc.parse_scene(results.scene_text)
+    cfg = build.block_caving_config(spec.block_caving, spec.scene.seed, spec.scene.thickness)
+    first, last = results.frame(0), results.frame(-1)
+    p0 = first["particles"]
+    scene = Scene(
+        config=cfg,
+        position=p0["position"],
+        radius=p0["radius"],
+        grain=p0["grain"].astype(np.int64),
+        pairs=first["bonds"]["pairs"].astype(np.int64),
+        width=float(attrs["block_caving_width"]),
+        height=float(attrs["block_caving_height"]),
+        wall_height=float(attrs["block_caving_wall_height"]),
+        door=tuple(float(v) for v in attrs["block_caving_door"]),
+        grain_diameter=float(attrs["block_caving_grain_diameter"]),
+        removed_fraction=float(attrs["block_caving_removed_fraction"]),
+    )
+    h = results.history()
+    rec = {
+        "t": h["time"],
+        "m": h["discharged_mass"],
+        "broken": h["broken_total"],
+        "box": h["broken_in_box"],
+        "tens": h["separated_tensile"],  # the model's counters: removed bonds included
+        "shear": h["separated_shear"],
+        "yield": h["yielded"],
+        "ke": h["kinetic_in_box"],
+        "present": h["present_mass"],
+        "removed": h["removed_mass"],
+    }
+    res = _result(
+        rec, scene, spec.name, float(attrs["block_caving_density_factor"]), cfg.settle_time,
+        float(attrs["time_step"]), float(attrs["block_caving_box_mass"]),
+    )  # fmt: skip
+    res.steps = int(results.index()["step"][-1])
+    p = last["particles"]
+    snap = Snapshot(last["time"], p["position"], p["radius"], p["grain"].astype(np.int64))
+    return scene, res, snap
+
+
+def figures(scene: Scene, res: CaseResult, final: Snapshot) -> dict:
+    """The key figures of a case (docs/block_caving.md): masses [kg], times [s], lengths [m].
+
+    As ``examples/block_caving.py`` computes them: the plateau with the default window, the
+    flow rate over 20-80 % of the final discharge, the arch from the last state.
+    """
+    plat = res.plateau(scene.config.plateau_tolerance)
+    arch = arch_geometry(final, scene)
+    return {
+        "box_mass": res.box_mass,
+        "discharged": float(res.discharged_mass[-1]),
+        "discharged_fraction": float(res.discharged_mass[-1] / res.box_mass),
+        "plateau": None if plat is None else plat[0],
+        "time_to_arch": None if plat is None else plat[1],
+        "flow_rate": res.flow_rate(),
+        "arch_span": arch["span"],
+        "arch_span_over_door": arch["span_over_door"],
+        "arch_height": arch["height"],
+        "broken_bonds": float(res.broken_bonds[-1]),
+        "broken_tensile": float(res.broken_tensile[-1]),
+        "broken_shear": float(res.broken_shear[-1]),
+        "steps": res.steps,
+        "time_step": res.time_step,
+    }
+
+
+def figures_text(fig: dict) -> str:
+    """The figures of `figures` as a few lines (``plm info``)."""
+    lines = [
+        f"block caving: box {fig['box_mass']:.4g} kg, discharged {fig['discharged']:.4g} kg "
+        f"({100 * fig['discharged_fraction']:.1f} %)",
+    ]
+    if fig["plateau"] is not None:
+        lines.append(
+            f"  plateau {fig['plateau']:.4g} kg after {fig['time_to_arch']:.3f} s (time to arch);"
+            f" arch span {100 * fig['arch_span']:.1f} cm ({fig['arch_span_over_door']:.2f} door "
+            f"widths), height {100 * fig['arch_height']:.1f} cm"
+        )
+    else:
+        lines.append("  no plateau: the flow goes on")
+    lines.append(
+        f"  flow rate (20-80 % of the final discharge) {fig['flow_rate']:.4g} kg/s; broken bonds "
+        f"{fig['broken_bonds']:.0f} ({fig['broken_tensile']:.0f} tensile, "
+        f"{fig['broken_shear']:.0f} shear); {fig['steps']} steps of {fig['time_step']:.4g} s"
+    )
+    return "\n".join(lines)
