@@ -48,6 +48,22 @@ def test_dry_simulation_steps_exactly_as_the_model_and_fires_actions_on_time():
     assert seen == [7, 14, 21, 28, -31, 35, 42, 49]
 
 
+def test_an_action_that_stops_ends_the_run_after_its_step_and_the_next_run_goes_on():
+    sim = Simulation(lattice_model(4, 4))
+    seen = []
+
+    def action(view):
+        seen.append(view.step)
+        if view.step == 15:
+            sim.stop()
+
+    sim.add_action(Every(5), action)
+    assert sim.run(steps=40) is False
+    assert sim.step == 15 and seen == [5, 10, 15]
+    assert sim.run(steps=7) is True  # a new run is not stopped by the old request
+    assert sim.step == 22 and seen == [5, 10, 15, 20]
+
+
 def test_the_view_is_read_only():
     sim = Simulation(lattice_model(4, 4))
     views = []

@@ -36,7 +36,7 @@ from . import output as out
 from . import scene as sc
 from . import xdmf
 from .simulation import Simulation
-from .triggers import AtTimes, Every, Trigger
+from .triggers import AtTimes, Every
 
 __all__ = ["RunResult", "SceneRun", "StopRun"]
 
@@ -63,23 +63,6 @@ class RunResult:
     time: float
     wall_s: float
     files: list = field(default_factory=list)
-
-
-class _Samples(Trigger):
-    """Block caving's sample steps: every ``every`` steps up to ``opening``, then from it."""
-
-    def __init__(self, every: int, opening: int):
-        self.every, self.opening = int(every), int(opening)
-
-    def fires(self, step, time, dt, view=None) -> bool:  # noqa: D102
-        if step < self.opening:
-            return step % self.every == 0
-        return (step - self.opening) % self.every == 0
-
-    def next_step(self, step, time, dt) -> int:  # noqa: D102
-        if step < self.opening:
-            return min(step + self.every - step % self.every, self.opening)
-        return step + self.every - (step - self.opening) % self.every
 
 
 # history columns of block caving: the samples of `coupling.scenes.block_caving.Discharge`
@@ -195,7 +178,9 @@ class SceneRun:
         self.frame_samples = max(1, int(round(every / self.samples_every)))
         self.frame_every = self.frame_samples * self.samples_every
         self.sample_count = 0
-        self.sim.add_action(_Samples(self.samples_every, self.opening), self._sample_action)
+        self.sim.add_action(
+            bcv.SampleSchedule(self.samples_every, self.opening), self._sample_action
+        )
         self.history_columns = self._history_columns(model) + list(_BLOCK_CAVING_COLUMNS)
 
     def _history_columns(self, model) -> list:

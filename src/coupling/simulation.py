@@ -261,6 +261,7 @@ class Simulation:
         self.model = model
         self.pore_fluid = pore_fluid
         self._actions: list[tuple[Trigger, Callable]] = []
+        self._stop = False
         n = model.particles.n
         f = np.zeros((n, 2)) if external_force is None else np.array(external_force, dtype=float)
         if f.shape != (n, 2) or not np.all(np.isfinite(f)):
@@ -337,9 +338,14 @@ class Simulation:
         """Simulated time [s]."""
         return self.model.time
 
-    def run(self, steps: int | None = None, until: float | None = None) -> None:
-        """Advance ``steps`` steps, or until the time ``until`` [s] is reached."""
+    def run(self, steps: int | None = None, until: float | None = None) -> bool:
+        """Advance ``steps`` steps, or until the time ``until`` [s] is reached.
+
+        Returns False if an action called `stop` (the run ends after that action's step),
+        True if the end was reached.
+        """
         end = self._end_step(steps, until)
+        self._stop = False
         while self.step < end:
             n = min(end, self._next_stop()) - self.step
             self.model.step(n)
@@ -347,6 +353,13 @@ class Simulation:
                 self.link.exchange(self.model, n)
                 self._apply_forces()
             self._fire_actions()
+            if self._stop:
+                return False
+        return True
+
+    def stop(self) -> None:
+        """End the current `run` once the actions of this step have been called."""
+        self._stop = True
 
     def view(self) -> SimulationView:
         """Read-only view of the current state."""

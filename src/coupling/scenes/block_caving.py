@@ -52,6 +52,9 @@ from scipy.sparse.csgraph import connected_components
 
 from particle_lattice import geometry, solid
 
+from ..simulation import Simulation
+from ..triggers import Trigger
+
 GRAVITY = 9.81  # [m/s^2]
 
 
@@ -617,6 +620,27 @@ def sample_steps(config: BlockCavingConfig, dt: float) -> tuple[int, int]:
     return steps_per_sample, n_settle
 
 
+class SampleSchedule(Trigger):
+    """The sample steps: every ``every`` steps up to ``opening``, then every ``every`` from it.
+
+    The opening step (the end of settling) is always a sample, whether or not ``every``
+    divides it.
+    """
+
+    def __init__(self, every: int, opening: int):
+        self.every, self.opening = int(every), int(opening)
+
+    def fires(self, step, time, dt, view=None) -> bool:  # noqa: D102
+        if step < self.opening:
+            return step % self.every == 0
+        return (step - self.opening) % self.every == 0
+
+    def next_step(self, step, time, dt) -> int:  # noqa: D102
+        if step < self.opening:
+            return min(step + self.every - step % self.every, self.opening)
+        return step + self.every - (step - self.opening) % self.every
+
+
 def run_case(
     scene: Scene,
     density_factor: float = 1.0,
@@ -656,27 +680,29 @@ def run_case(
 
     t_wall = _time.perf_counter()
     steps_per_sample, n_settle = sample_steps(cfg, dt)
+    sim = Simulation(model)  # dry: the door, contacts and gravity are the model's own
     snap("initial")
     rec.sample(model)
-    # --- settling, door closed, local damping on -------------------------------------------
-    while model.step_count < n_settle:
-        model.step(min(steps_per_sample, n_settle - model.step_count))
-        rec.sample(model)
-    x, y = model.particles.position[:, 0], model.particles.position[:, 1]
-    outside_before_open = int(np.count_nonzero((x < 0) | (x > scene.width) | (y < 0)))
-    settled_ke = rec.rec["ke"][-1]
-    snap("settled")
-    model.local_damping = 0.0  # free dynamics from the opening on
-    # --- flow -----------------------------------------------------------------------------
     t_end = t_open + cfg.flow_time
-    next_snap = t_open + cfg.snapshot_interval
-    while model.time < t_end - 0.5 * dt:
-        model.step(steps_per_sample)
-        rec.collect(model)
+    at = {"next_snap": t_open + cfg.snapshot_interval, "outside": 0, "settled_ke": 0.0}
+
+    def on_sample(view):
+        if model.step_count < n_settle:  # settling, door closed, local damping on
+            rec.sample(model)
+            return
+        if model.step_count == n_settle:  # the door opens (the wall's own remove_at)
+            rec.sample(model)
+            x, y = model.particles.position[:, 0], model.particles.position[:, 1]
+            at["outside"] = int(np.count_nonzero((x < 0) | (x > scene.width) | (y < 0)))
+            at["settled_ke"] = rec.rec["ke"][-1]
+            snap("settled")
+            model.local_damping = 0.0  # free dynamics from the opening on
+            return
+        rec.collect(model, remove=sim.remove_particles)
         rec.sample(model)
-        if model.time >= next_snap - 0.5 * dt:
+        if model.time >= at["next_snap"] - 0.5 * dt:
             snap(f"t={model.time - t_open:.2f}")
-            next_snap += cfg.snapshot_interval
+            at["next_snap"] += cfg.snapshot_interval
             if progress is not None:
                 progress(
                     {
@@ -686,8 +712,13 @@ def run_case(
                         "broken": rec.rec["broken"][-1],
                     }
                 )
-        if rec.plateau_reached(stop_after):
-            break
+        if rec.plateau_reached(stop_after) or model.time >= t_end - 0.5 * dt:
+            sim.stop()
+
+    sim.add_action(SampleSchedule(steps_per_sample, n_settle), on_sample)
+    flow_samples = max(1, math.ceil((cfg.flow_time - 0.5 * dt) / (steps_per_sample * dt)))
+    sim.run(steps=n_settle + steps_per_sample * (flow_samples + 1))
+    outside_before_open, settled_ke = at["outside"], at["settled_ke"]
     snap("final")
     res = rec.result()
     res.snapshots = snapshots
