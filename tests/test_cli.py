@@ -78,3 +78,11 @@ def test_write_atomically_leaves_the_old_file_when_interrupted(tmp_path, monkeyp
         cli.write_atomically(str(out), "new")
     assert out.read_text() == "old"
     assert os.listdir(tmp_path) == ["x.json"]
+
+
+def test_write_atomically_gives_the_permissions_of_a_plain_write(tmp_path):
+    plain, atomic = tmp_path / "plain.txt", tmp_path / "atomic.txt"
+    plain.write_text("x")
+    cli.write_atomically(str(atomic), "x")
+    assert atomic.read_text() == "x"
+    assert (atomic.stat().st_mode & 0o777) == (plain.stat().st_mode & 0o777)

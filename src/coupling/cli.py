@@ -18,7 +18,8 @@ import importlib
 import json
 import os
 import sys
-import tempfile
+
+from ._files import write_atomically
 
 
 def _thread_counts(text: str) -> list[int]:
@@ -48,20 +49,6 @@ def _output_path(text: str) -> str:
     if not os.access(folder, os.W_OK):
         raise argparse.ArgumentTypeError(f"folder {folder!r} of {text!r} is not writable")
     return path
-
-
-def write_atomically(path: str, text: str) -> None:
-    """Write ``text`` to ``path`` through a temporary file in the same folder, then rename."""
-    folder = os.path.dirname(os.path.abspath(path))
-    fd, tmp = tempfile.mkstemp(dir=folder, prefix=".plm-", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as fh:
-            fh.write(text)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
 
 
 def _input_path(text: str) -> str:

@@ -24,6 +24,7 @@ from xml.sax.saxutils import escape
 
 import numpy as np
 
+from ._files import write_atomically
 from .output import ResultFile, frame_group_name
 
 __all__ = ["export_vtu", "write_xdmf", "xdmf_paths", "xdmf_text"]
@@ -163,28 +164,13 @@ def xdmf_text(h5_name: str, rows: list, fields, kind: str) -> str:
     return "\n".join(lines)
 
 
-def _write_atomically(path: str, text: str) -> None:
-    import tempfile
-
-    folder = os.path.dirname(os.path.abspath(path))
-    fd, tmp = tempfile.mkstemp(dir=folder, prefix=".plm-", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as fh:
-            fh.write(text)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-
-
 def write_xdmf(h5_path: str, rows: list, fields) -> list[str]:
     """Write the XDMF files of the frames ``rows`` beside ``h5_path``; return their paths."""
     name = os.path.basename(h5_path)
     paths = xdmf_paths(h5_path)
     out = []
     for kind in _kinds_present(rows, fields):
-        _write_atomically(paths[kind], xdmf_text(name, rows, fields, kind))
+        write_atomically(paths[kind], xdmf_text(name, rows, fields, kind))
         out.append(paths[kind])
     return out
 
@@ -253,7 +239,7 @@ def export_vtu(results: ResultFile, folder: str, frames=None) -> list[str]:
         body = "\n".join(
             f'    <DataSet timestep="{t!r}" part="0" file="{escape(name)}"/>' for t, name in entries
         )
-        _write_atomically(
+        write_atomically(
             path,
             '<?xml version="1.0"?>\n<VTKFile type="Collection" version="0.1">\n  <Collection>\n'
             f"{body}\n  </Collection>\n</VTKFile>\n",
