@@ -59,9 +59,11 @@ def test_an_action_that_stops_ends_the_run_after_its_step_and_the_next_run_goes_
 
     sim.add_action(Every(5), action)
     assert sim.run(steps=40) is False
-    assert sim.step == 15 and seen == [5, 10, 15]
+    assert sim.step == 15
+    assert seen == [5, 10, 15]
     assert sim.run(steps=7) is True  # a new run is not stopped by the old request
-    assert sim.step == 22 and seen == [5, 10, 15, 20]
+    assert sim.step == 22
+    assert seen == [5, 10, 15, 20]
 
 
 def test_the_view_is_read_only():
@@ -198,3 +200,29 @@ def test_a_face_pressure_pushes_a_hole_wall_outward():
     virial = np.einsum("ij,ij->i", f, x - centre).sum()
     assert area > np.pi * (4.0 * R) ** 2
     assert virial == pytest.approx(2 * 1e7 * T * area, rel=1e-9)
+
+
+def test_a_bond_that_separates_during_the_run_opens_its_side_by_the_cubic_law():
+    # the permeability of intact sides is kept while the mesh moves; a bond separated during
+    # the run must give its side the cubic law of the current opening from the next exchange
+    model = lattice_model(6, 6)
+    rng = np.random.default_rng(3)
+    model.particles.velocity[:] = rng.normal(scale=0.5, size=model.particles.velocity.shape)
+    model.invalidate()
+    law = PermeabilityLaw(1e-18, residual_aperture=1e-6)
+    sim = Simulation(model, PoreFluid(WATER, law, remesh=RemeshPolicy(max_displacement=1e9)))
+    sim.run(steps=3)
+    link = sim.link
+    k_intact = link.flow.triangle_permeability.copy()
+    assert np.allclose(k_intact[link.mesh.triangle_sides >= 0], 1e-18)
+    bond = int(np.flatnonzero(link.bond_side >= 0)[len(link.bond_side) // 2])
+    model.bonds.state[bond] = solid.SEPARATED
+    sim.run(steps=2)
+    side = link.bond_side[bond]
+    open_sides = np.zeros(link.mesh.n_sides, dtype=bool)
+    open_sides[side] = True
+    expected = ex.side_permeability(law, link.mesh, model.particles.radius, open_sides=open_sides)
+    k_tri = link.flow.triangle_permeability
+    ts = link.mesh.triangle_sides
+    assert np.array_equal(k_tri, expected[ts])
+    assert expected[side] > 1e3 * 1e-18  # the crack conducts: w >= residual aperture 1 um

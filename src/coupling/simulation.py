@@ -476,7 +476,7 @@ class _FluidLink:
             self.timings["remesh"] += time.perf_counter() - t_r
         vp = ex.pore_volume(self.mesh, self.solid_volume, self.thickness)
         p_before = self.flow.pressure.copy()
-        self.flow.move(self.mesh, pore_volume=vp, permeability=self._permeability(model))
+        self.flow.move(self.mesh, pore_volume=vp, permeability=self._moving_permeability(model))
         p_after = self.flow.pressure
         self.work_pdv += float(np.sum(0.5 * (p_before + p_after) * (vp - self._vp_prev)))
         self._vp_prev = vp
@@ -563,6 +563,20 @@ class _FluidLink:
             porosity_nodes=phi,
             joint_aperture=joint,
         )
+
+    def _moving_permeability(self, model: solid.LatticeModel) -> np.ndarray | None:
+        """The side permeabilities after motion, or None when motion cannot change them.
+
+        Only the openings of separated bonds and joints (cubic law) and the porosity
+        (Kozeny-Carman) depend on the positions; with none of them the fluid keeps the
+        permeabilities it has.
+        """
+        if self.spec.permeability.kozeny_carman or self.spec.joint_aperture is not None:
+            return self._permeability(model)
+        sep = model.bonds.state == solid.SEPARATED
+        if np.any(sep & (self.bond_side >= 0)):
+            return self._permeability(model)
+        return None
 
     def _must_remesh(self, x) -> bool:
         try:
