@@ -295,6 +295,13 @@ def test_large_mesh_eigenvalue_uses_lanczos_and_stays_an_upper_bound():
     g = ex.volume_gradient_matrix(mesh, T).toarray() / np.sqrt(np.repeat(mass, 2))
     exact = np.linalg.eigvalsh(g.T @ np.diag(2.2e9 / np.where(vp > 0, vp, 1)) @ g).max()
     assert exact <= lam <= exact * (1 + 1e-4)
+    # a start vector (the previous estimate's, or one of the wrong size) changes only the
+    # iteration, never the bound
+    _, vec = ex.undrained_eigenpair(mesh, vp, 2.2e9, mass, T)
+    rng = np.random.default_rng(0)
+    for start in (vec, vec + 0.1 * rng.normal(size=vec.shape), np.ones(7), np.zeros(vec.size)):
+        warm, _ = ex.undrained_eigenpair(mesh, vp, 2.2e9, mass, T, start=start)
+        assert exact <= warm <= exact * (1 + 1e-4)
 
 
 def _reference_pressure_forces(mesh, p, pb, t):

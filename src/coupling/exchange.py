@@ -54,6 +54,7 @@ __all__ = [
     "side_apertures",
     "side_permeability",
     "solid_volume",
+    "undrained_eigenpair",
     "undrained_eigenvalue",
     "undrained_stiffness",
     "volume_gradient_matrix",
@@ -441,6 +442,16 @@ def volume_gradient_matrix(mesh: TriangleMesh, thickness: float) -> sp.csr_matri
 def undrained_eigenvalue(
     mesh: TriangleMesh, pore_volume, bulk_modulus, mass, thickness: float
 ) -> float:
+    """Upper bound on the largest eigenvalue of the undrained stiffness [1/s^2].
+
+    `undrained_eigenpair` without the vector.
+    """
+    return undrained_eigenpair(mesh, pore_volume, bulk_modulus, mass, thickness)[0]
+
+
+def undrained_eigenpair(
+    mesh: TriangleMesh, pore_volume, bulk_modulus, mass, thickness: float, start=None
+) -> tuple[float, np.ndarray | None]:
     """Upper bound on the largest eigenvalue of ``M^-1/2 G^T diag(B / V) G M^-1/2`` [1/s^2].
 
     The undrained stiffness of the pore fluid at fixed fluid mass (see `undrained_stiffness`),
@@ -448,6 +459,11 @@ def undrained_eigenvalue(
     Ritz pair, which bounds the distance to the nearest eigenvalue. Sharper than the Gershgorin
     rows (about 5x on lattices); the caller adds it to the solid's bound (Weyl's inequality).
     The geometric term of a pre-stressed fluid is not included (`undrained_stiffness` has it).
+
+    ``start`` (shape ``(2 n_nodes,)``, optional) starts the Lanczos iteration, e.g. from the
+    vector of the previous call on a remeshed or moved mesh: it changes the iteration count,
+    not the bound. Returns ``(bound, vector)``; the vector is None for meshes of at most 100
+    nodes (solved densely).
     """
     vp = _nodal(mesh, pore_volume, "pore_volume")
     m = _nodal(mesh, mass, "mass")
@@ -459,10 +475,15 @@ def undrained_eigenvalue(
     g = volume_gradient_matrix(mesh, thickness) @ sp.diags(1.0 / np.sqrt(np.repeat(m, 2)))
     a = (g.T @ sp.diags(w) @ g).tocsr()
     if a.shape[0] <= 200:
-        return float(np.linalg.eigvalsh(a.toarray()).max())
-    theta, vec = spla.eigsh(a, k=1, which="LA", tol=1e-6)
+        return float(np.linalg.eigvalsh(a.toarray()).max()), None
+    v0 = None
+    if start is not None:
+        v0 = np.asarray(start, dtype=np.float64)
+        if v0.shape != (a.shape[0],) or not np.all(np.isfinite(v0)) or not np.any(v0):
+            v0 = None  # not a usable start (another mesh size): a random one
+    theta, vec = spla.eigsh(a, k=1, which="LA", tol=1e-6, v0=v0)
     v = vec[:, 0]
-    return float(theta[0] + np.linalg.norm(a @ v - theta[0] * v))
+    return float(theta[0] + np.linalg.norm(a @ v - theta[0] * v)), v
 
 
 def _nodal(mesh: TriangleMesh, values, name: str) -> np.ndarray:

@@ -424,6 +424,7 @@ class _FluidLink:
         p = model.particles
         self.thickness = float(model.thickness)
         self.remeshes = 0
+        self._eigenvector = None  # of the undrained stiffness: starts the next estimate
         self.timings = {"solid_to_fluid": 0.0, "fluid": 0.0, "fluid_to_solid": 0.0, "remesh": 0.0}
         self.r_min = float(p.radius.min())
         if spec.mesh is None:
@@ -517,7 +518,9 @@ class _FluidLink:
         p = self.flow.pressure
         bulk = self.spec.fluid.bulk_modulus_at(p)
         vp = self.flow.pore_volume
-        lam = ex.undrained_eigenvalue(self.mesh, vp, bulk, model.particles.mass, self.thickness)
+        lam, self._eigenvector = ex.undrained_eigenpair(
+            self.mesh, vp, bulk, model.particles.mass, self.thickness, start=self._eigenvector
+        )
         try:
             model.set_extra_stiffness(lam)
         except solid.UnstableTimeStep as exc:
