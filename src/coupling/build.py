@@ -15,7 +15,7 @@ cohesion, the set's friction angle, the bulk stiffness).
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -186,18 +186,11 @@ def build_scene(scene: sc.Scene) -> BuiltScene:
             bond_class = geometry.classify_bonds(pairs, grain)
             f = g.inter_grain_strength
             classes.append(
-                solid.BondClass(
-                    bulk.normal_stiffness,
-                    bulk.shear_stiffness,
-                    bulk.rotational_stiffness,
-                    bulk.normal_viscosity,
-                    bulk.shear_viscosity,
-                    bulk.rotational_viscosity,
+                replace(
+                    bulk,
                     tensile_force=bulk.tensile_force * f if f > 0 else 0.0,
                     cohesion_force=bulk.cohesion_force * f if f > 0 else 0.0,
-                    friction_angle=bulk.friction_angle,
-                    moment_factor=bulk.moment_factor,
-                )  # fmt: skip
+                )
             )
             names.append("inter_grain")
     joint_aperture = None
@@ -221,18 +214,9 @@ def build_scene(scene: sc.Scene) -> BuiltScene:
             if j.aperture is not None:
                 aperture[crossing] = j.aperture
             classes.append(
-                solid.BondClass(
-                    bulk.normal_stiffness,
-                    bulk.shear_stiffness,
-                    bulk.rotational_stiffness,
-                    bulk.normal_viscosity,
-                    bulk.shear_viscosity,
-                    bulk.rotational_viscosity,
-                    tensile_force=0.0,
-                    cohesion_force=0.0,
-                    friction_angle=j.friction_angle,
-                    moment_factor=bulk.moment_factor,
-                )  # fmt: skip
+                replace(
+                    bulk, tensile_force=0.0, cohesion_force=0.0, friction_angle=j.friction_angle
+                )
             )
             names.append(f"joint_set_{k}")
         if np.isfinite(aperture).any():
