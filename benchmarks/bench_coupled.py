@@ -15,7 +15,7 @@ up, then timed for at least 1 s (0.2 s in ``quick``), best of 3:
 - ``solid_step``: `solid.LatticeModel.step` of the same model alone;
 - ``fluid_step``: `fluid.DarcyFlow.advance` over the same step, mesh fixed;
 - ``solid_via_simulation``: a dry `Simulation` (no fluid) against `LatticeModel.step`
-  (``overhead``, the relative extra cost);
+  (``overhead``, the relative extra cost; the two timed alternately on the same step count);
 - ``remesh``: one rebuild of the fluid mesh with the mass transfer (at 10^5: target < 0.5 s).
 
 Record fields: ``kernel``, ``n_particles``, ``threads``, ``scheme``, ``steps``, ``wall_s``,
@@ -113,6 +113,31 @@ def _timed(fn, min_wall: float) -> tuple[int, float, float]:
     return steps, best, other
 
 
+def _paired(fn, ref, min_wall: float, repeats: int = 5) -> tuple[int, float, float, float]:
+    """``fn`` against ``ref`` on the same step count, timed alternately; best of ``repeats``.
+
+    Alternating the two cancels the drift of a shared machine that separate timings a few
+    seconds apart pick up (a few percent is what is measured here). Returns
+    ``(steps, best fn wall, other_cpu, best ref wall)``.
+    """
+    steps, _, _ = _timed(ref, min_wall)
+    fn(2)
+    best, best_ref = math.inf, math.inf
+    b0, m0 = _busy_seconds()
+    w0 = time.perf_counter()
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        fn(steps)
+        t1 = time.perf_counter()
+        ref(steps)
+        t2 = time.perf_counter()
+        best, best_ref = min(best, t1 - t0), min(best_ref, t2 - t1)
+    b1, m1 = _busy_seconds()
+    wall = time.perf_counter() - w0
+    other = ((b1 - b0) - (m1 - m0)) / wall if wall > 0 else float("nan")
+    return steps, best, other, best_ref
+
+
 def measure(n: int, scheme: str, threads: int, min_wall: float) -> list[dict]:
     """Records of one size, scheme and thread count."""
     numba.set_num_threads(threads)
@@ -153,9 +178,9 @@ def measure(n: int, scheme: str, threads: int, min_wall: float) -> list[dict]:
     recs[0]["ratio_to_parts"] = coupled_s / (solid_s + fluid_s)
     if scheme == "explicit":
         dry = Simulation(model)
-        steps, wall, other = _timed(lambda k: dry.run(steps=k), min_wall)
+        steps, wall, other, direct = _paired(lambda k: dry.run(steps=k), model.step, min_wall)
         recs.append({**base, "kernel": "solid_via_simulation", "steps": steps, "wall_s": wall,
-                     "step_s": wall / steps, "overhead": (wall / steps) / solid_s - 1.0,
+                     "step_s": wall / steps, "overhead": wall / direct - 1.0,
                      "load_1min": _load_1min(), "other_cpu": other})  # fmt: skip
         t = time.perf_counter()
         link._remesh(model)
