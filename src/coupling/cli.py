@@ -318,11 +318,22 @@ def _cmd_bench(args, parser) -> int:
     unknown = [b for b in args.benchmarks if b not in BENCHMARK_MODULES]
     if unknown:
         parser.error(f"unknown benchmark(s) {unknown}; known: {', '.join(BENCHMARK_MODULES)}")
+    refs = None
+    if args.reference is not None:
+        from particle_lattice.benchmarks import peers
+
+        try:
+            with open(args.reference, encoding="utf-8") as fh:
+                refs = peers.parse_reference(fh.read(), os.path.relpath(args.reference))
+        except (OSError, UnicodeDecodeError, peers.ReferenceError) as exc:
+            parser.error(str(exc))
     names = args.benchmarks or list(BENCHMARK_MODULES)
     records: list[dict] = []
     for name in names:
         module = importlib.import_module(f"particle_lattice.benchmarks.{name}")
         records.extend(module.run(quick=args.quick, threads=args.threads))
+    if refs is not None:
+        print(peers.format_rows(peers.attach_peer_ratio(records, refs)))
     if args.json:
         write_atomically(args.json, json.dumps(records, indent=1))
     return 0
@@ -377,6 +388,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("benchmarks", nargs="*", help="benchmark modules (default: all)")
     p.add_argument("--json", metavar="PATH", type=_output_path, help="write records as JSON")
     p.add_argument("--quick", action="store_true", help="small sizes only (seconds)")
+    p.add_argument(
+        "--reference",
+        metavar="PATH",
+        type=_input_path,
+        help="the lines ../shared/peers/run.sh printed in this sitting: records of the same "
+        "scenes gain peer_ratio (ours / the established code's)",
+    )
     p.add_argument(
         "--threads",
         type=_thread_counts,
