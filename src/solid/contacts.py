@@ -212,6 +212,8 @@ class ContactState(NamedTuple):
     def build(cls, position, radius, skin, bonds, previous: ContactState | None) -> ContactState:
         """Verlet list of pairs with gap < ``skin`` [m]; history copied from ``previous``."""
         n = position.shape[0]
+        if n == 0:  # an emptied model (everything removed) has no pairs
+            return cls.empty(0)
         bond_start = np.searchsorted(bonds.i, np.arange(n + 1)).astype(np.int64)
         pi, pj, pb = _kernels_setup.build_pairs(position, radius, float(skin), bond_start, bonds.j)
         fs = np.zeros(pi.size)
@@ -301,6 +303,8 @@ def contact_omega2_bound(particles, law: ContactLaw, rotation: bool, walls: bool
     r = particles.radius
     mass = particles.mass
     inertia = particles.inertia
+    if r.size == 0:
+        return 0.0
     k = int(np.argmin(r))
     big = int(np.argmax(r))
     count = 8 if walls else 6

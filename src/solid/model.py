@@ -36,6 +36,11 @@ from .state import (
 from .timestep import stable_time_step
 
 DEFAULT_SAFETY = 0.9  # default step = DEFAULT_SAFETY * predicted stable step
+# A coordinate beyond this many radii of its particle has a float spacing above ~2e-5 radii:
+# contacts are no longer resolved and the cell grid of the broad phase would overflow.
+MAX_POSITION_RADII = 1e11
+# Initial overlaps of pairs without a bond above this fraction of the smaller radius warn.
+OVERLAP_WARNING_FRACTION = 0.1
 
 
 class UnstableTimeStep(ValueError):
@@ -52,6 +57,14 @@ class UnstableTimeStep(ValueError):
 
 class TimeStepLowered(UserWarning):
     """`LatticeModel.hold` or `LatticeModel.release` lowered the time step below the new limit."""
+
+
+class LargeInitialOverlap(UserWarning):
+    """Disks without a bond overlap at construction by a large fraction of a radius.
+
+    More than ``OVERLAP_WARNING_FRACTION`` of the smaller radius: the contact law will push
+    them apart at once (at km/s for a stiff law and a deep overlap).
+    """
 
 
 class SimulationDiverged(RuntimeError):
@@ -266,6 +279,7 @@ class LatticeModel:
             raise TypeError(f"bonds must be solid.Bonds, got {type(bonds).__name__}")
         if not isinstance(classes, BondClassTable):
             raise TypeError(f"classes must be solid.BondClassTable, got {type(classes).__name__}")
+        _check_particle_arrays(particles)
         for name in ("radius", "mass", "inertia"):
             arr = getattr(particles, name)
             bad = ~(np.isfinite(arr) & (arr > 0))
@@ -294,8 +308,14 @@ class LatticeModel:
         self._check_interval = _checked_interval(check_interval)
         self._gravity = _checked_gravity(gravity)
         nb = bonds.n
+        _check_bond_arrays(bonds)
         if nb and (bonds.i.max() >= particles.n or bonds.j.max() >= particles.n):
-            raise ValueError("bond particle index out of range")
+            raise ValueError(
+                f"bond particle index out of range: bonds.i, bonds.j must be in "
+                f"[0, {particles.n - 1}], got max {int(max(bonds.i.max(), bonds.j.max()))}"
+            )
+        if nb and (bonds.i.min() < 0 or np.any(bonds.i >= bonds.j)):
+            raise ValueError("bonds must join i < j with i >= 0 (build them with Bonds.from_pairs)")
         if nb and int(bonds.bond_class.max()) >= classes.n_classes:
             raise ValueError(
                 f"bond_class {int(bonds.bond_class.max())} has no entry in the class table "
@@ -336,6 +356,7 @@ class LatticeModel:
         self._primed = False
         self._time_step = None
         self._rebuild_topology()
+        _check_initial_pairs(particles, bonds, contact_law is not None or bool(walls))
         limit = self.stable_time_step()
         if time_step is None:
             if not np.isfinite(limit):
@@ -636,11 +657,23 @@ class LatticeModel:
                 raise ValueError(f"dofs must be 'all' or letters from 'xyr', got {dofs!r}")
             mask = np.uint8(sum(int(bits[c]) for c in set(dofs)))
         index = self._particle_index(index, "index")
-        v = np.zeros(2) if velocity is None else np.asarray(velocity, dtype=float)
+        k = int(np.size(index))
+        v = np.zeros(2) if velocity is None else _as_float_array("velocity", velocity)
+        if v.shape not in ((2,), (k, 2)) or (np.ndim(index) == 0 and v.shape != (2,)):
+            raise ValueError(
+                f"velocity must have shape (2,) or ({k}, 2) [m/s] for {k} particles, got shape "
+                f"{v.shape}"
+            )
         if not np.all(np.isfinite(v)):
             raise ValueError(f"velocity must be finite [m/s], got {velocity!r}")
-        if spin is not None and not np.all(np.isfinite(spin)):
-            raise ValueError(f"spin must be finite [rad/s], got {spin!r}")
+        if spin is not None:
+            spin = _as_float_array("spin", spin)
+            if spin.shape not in ((), (k,)) or (np.ndim(index) == 0 and spin.shape != ()):
+                raise ValueError(
+                    f"spin must be a number or have shape ({k},) [rad/s], got shape {spin.shape}"
+                )
+            if not np.all(np.isfinite(spin)):
+                raise ValueError(f"spin must be finite [rad/s], got {spin!r}")
         p = self.particles
         p.constraint[index] |= mask
         if mask & HOLD_X:
@@ -717,9 +750,7 @@ class LatticeModel:
     # --- stepping -------------------------------------------------------------------------------
     def step(self, n_steps: int = 1) -> None:
         """Advance ``n_steps`` leapfrog steps, checking for divergence every ``check_interval``."""
-        if int(n_steps) != n_steps or n_steps < 0:
-            raise ValueError(f"n_steps must be an integer >= 0, got {n_steps!r}")
-        remaining = int(n_steps)
+        remaining = _checked_step_count(n_steps)
         while remaining > 0:
             chunk = min(remaining, self._check_interval)
             chunk = min(chunk, self._steps_to_next_wall_event())
@@ -800,6 +831,7 @@ class LatticeModel:
         (``invalidate()``): yields a pre-stress beyond strength at once and sets the viscous
         forces from the current velocities.
         """
+        self.check()  # positions or velocities set from outside are checked first
         if self.step_count == 0:
             # velocities or holds set after construction count in the initial energy
             self._initial_energy = self._mechanical_energy_now()
@@ -882,6 +914,7 @@ class LatticeModel:
         )
         self.step_count += done
         if rebuild:
+            self.check()  # a runaway or non-finite position must not reach the broad phase
             self._rebuild_contacts()
         return done
 
@@ -899,6 +932,18 @@ class LatticeModel:
                     idx,
                     name,
                 )
+        far = np.abs(p.position).max(axis=1) > MAX_POSITION_RADII * p.radius if p.n else []
+        if np.any(far):
+            idx = int(np.flatnonzero(far)[0])
+            raise SimulationDiverged(
+                f"runaway position at step {self.step_count} (t = {self.time:.6g} s), particle "
+                f"{idx}: {p.position[idx]} m is more than {MAX_POSITION_RADII:.0e} radii "
+                f"(r = {p.radius[idx]:.6g} m) from the origin, where float spacing no longer "
+                f"resolves contacts; the step or the loading is unstable",
+                self.step_count,
+                idx,
+                "position",
+            )
         speed = np.sqrt(np.einsum("ij,ij->i", p.velocity, p.velocity))
         ratio = speed * self._time_step / p.radius
         idx = int(np.argmax(ratio)) if p.n else 0
@@ -1137,3 +1182,126 @@ def _check_finite_rows(name: str, arr: np.ndarray) -> None:
     if bad.any():
         k = int(np.flatnonzero(bad.reshape(arr.shape[0], -1).any(axis=1))[0])
         raise ValueError(f"{name} must be finite; particle {k} has {arr[k]}")
+
+
+def _checked_step_count(value) -> int:
+    """``n_steps`` as an int: a whole, finite number >= 0 (bool and strings refused)."""
+    ok = isinstance(value, int | np.integer) and not isinstance(value, bool | np.bool_)
+    if not ok and isinstance(value, float | np.floating) and np.isfinite(value):
+        ok = float(value).is_integer()
+    if not ok or value < 0:
+        raise ValueError(f"n_steps must be a whole number >= 0, got {value!r}")
+    return int(value)
+
+
+def _as_float_array(name: str, value) -> np.ndarray:
+    try:
+        return np.asarray(value, dtype=float)
+    except (TypeError, ValueError) as err:
+        raise ValueError(f"{name} must be numbers, got {value!r}") from err
+
+
+_PARTICLE_SHAPES = (  # field, trailing shape, must be finite
+    ("position", (2,), True),
+    ("velocity", (2,), True),
+    ("angle", (), True),
+    ("spin", (), True),
+    ("radius", (), False),
+    ("mass", (), False),
+    ("inertia", (), False),
+    ("external_force", (2,), True),
+    ("external_torque", (), True),
+    ("constraint", (), False),
+    ("id", (), False),
+)
+
+
+def _check_particle_arrays(particles: Particles) -> None:
+    """Refuse particle fields of the wrong type, shape or (for state) non-finite values."""
+    pos = particles.position
+    if not isinstance(pos, np.ndarray) or pos.ndim != 2 or pos.shape[1] != 2:
+        shape = getattr(pos, "shape", None)
+        raise ValueError(f"particles.position must be an array of shape (n, 2) [m], got {shape}")
+    n = pos.shape[0]
+    for name, tail, finite in _PARTICLE_SHAPES:
+        arr = getattr(particles, name)
+        if not isinstance(arr, np.ndarray) or arr.shape != (n,) + tail:
+            shape = getattr(arr, "shape", type(arr).__name__)
+            raise ValueError(f"particles.{name} must have shape {(n,) + tail}, got {shape}")
+        want = {"constraint": "u", "id": "i"}.get(name, "f")
+        if arr.dtype.kind != want:
+            raise ValueError(
+                f"particles.{name} must have dtype kind {want!r} (as Particles.from_packing "
+                f"makes it), got {arr.dtype}"
+            )
+        if finite:
+            bad = ~np.isfinite(arr)
+            if bad.any():
+                k = int(np.flatnonzero(bad.reshape(n, -1).any(axis=1))[0])
+                raise ValueError(f"particles.{name} must be finite; particle {k} has {arr[k]}")
+    if particles.constraint.dtype != np.uint8:
+        raise ValueError(f"particles.constraint must be uint8, got {particles.constraint.dtype}")
+    far = np.abs(pos).max(axis=1) > MAX_POSITION_RADII * particles.radius if n else []
+    if np.any(far):
+        k = int(np.flatnonzero(far)[0])
+        raise ValueError(
+            f"particles.position of particle {k} ({pos[k]} m) is more than "
+            f"{MAX_POSITION_RADII:.0e} radii from the origin: shift the scene closer to it"
+        )
+
+
+def _check_bond_arrays(bonds: Bonds) -> None:
+    nb = bonds.i.shape[0] if isinstance(bonds.i, np.ndarray) else -1
+    shapes = {"force": (nb, 2)}
+    for name in ("i", "j", "bond_class", "force", "moment", "state", "mode"):
+        arr = getattr(bonds, name)
+        want = shapes.get(name, (nb,))
+        if not isinstance(arr, np.ndarray) or arr.shape != want:
+            shape = getattr(arr, "shape", type(arr).__name__)
+            raise ValueError(f"bonds.{name} must have shape {want}, got {shape}")
+    for name in ("force", "moment"):
+        bad = ~np.isfinite(getattr(bonds, name))
+        if bad.any():
+            k = int(np.flatnonzero(bad.reshape(nb, -1).any(axis=1))[0])
+            raise ValueError(f"bonds.{name} must be finite; bond {k} has {getattr(bonds, name)[k]}")
+
+
+def _check_initial_pairs(particles: Particles, bonds: Bonds, contacts: bool) -> None:
+    """Refuse coincident centres (naming the pair); warn on large overlaps that push apart.
+
+    Overlaps of pairs held by an intact bond do not push (the bond law is incremental), nor
+    do any without a contact law; the others above ``OVERLAP_WARNING_FRACTION`` of the
+    smaller radius warn with `LargeInitialOverlap`, naming the largest.
+    """
+    if particles.n < 2:
+        return
+    p = particles
+    bond_start = np.searchsorted(bonds.i, np.arange(p.n + 1)).astype(np.int64)
+    pi, pj, pb = _kernels_setup.build_pairs(p.position, p.radius, 0.0, bond_start, bonds.j)
+    if pi.size == 0:
+        return
+    d = np.linalg.norm(p.position[pj] - p.position[pi], axis=1)
+    same = np.flatnonzero(d == 0.0)
+    if same.size:
+        a, b = int(pi[same[0]]), int(pj[same[0]])
+        raise ValueError(
+            f"particles {a} and {b} have the same centre {p.position[a]} m ({same.size} such "
+            f"pairs): remove duplicates from the packing"
+        )
+    if not contacts:
+        return
+    free = pb < 0
+    if bonds.n:
+        free |= bonds.state[np.maximum(pb, 0)] == SEPARATED
+    smaller = np.minimum(p.radius[pi], p.radius[pj])
+    ratio = np.where(free, (p.radius[pi] + p.radius[pj] - d) / smaller, 0.0)
+    k = int(np.argmax(ratio))
+    if ratio[k] > OVERLAP_WARNING_FRACTION:
+        warnings.warn(
+            f"particles {int(pi[k])} and {int(pj[k])} overlap by {ratio[k]:.3g} of the smaller "
+            f"radius ({int(np.count_nonzero(ratio > OVERLAP_WARNING_FRACTION))} pairs above "
+            f"{OVERLAP_WARNING_FRACTION:g}) without a bond: the contact law will push them "
+            f"apart at once",
+            LargeInitialOverlap,
+            stacklevel=3,
+        )
