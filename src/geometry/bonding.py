@@ -25,7 +25,8 @@ def find_bonds(packing: Packing, gap_tolerance: float = 1e-6) -> np.ndarray:
     ndarray, shape (n_bonds, 2), int64
         Bonded pairs with ``i < j``, sorted by ``(i, j)``.
     """
-    if not (0.0 <= gap_tolerance <= 1.0):
+    real = isinstance(gap_tolerance, int | float | np.integer | np.floating)
+    if isinstance(gap_tolerance, bool) or not real or not (0.0 <= gap_tolerance <= 1.0):
         raise ValueError(f"gap_tolerance must be in [0, 1], got {gap_tolerance!r}")
     if packing.n < 2:
         return np.zeros((0, 2), dtype=np.int64)

@@ -393,8 +393,11 @@ def delaunay_mesh(
             raise ValueError(f"packing must be a Packing or a finite (n, 2) array, got {pts.shape}")
     n = pts.shape[0]
     if n < 3:
-        raise ValueError(f"need at least 3 points for a triangulation, got {n}")
-    if max_side_factor is not None and not (np.isfinite(max_side_factor) and max_side_factor > 1):
+        raise ValueError(f"packing: need at least 3 points for a triangulation, got {n}")
+    real = isinstance(max_side_factor, int | float | np.integer | np.floating)
+    if max_side_factor is not None and not (
+        real and np.isfinite(max_side_factor) and max_side_factor > 1
+    ):
         raise ValueError(
             f"max_side_factor must be a finite number > 1 or None, got {max_side_factor!r}"
         )

@@ -76,6 +76,7 @@ def triangular_lattice(nx: int, ny: int, radius: float, origin=(0.0, 0.0)) -> Pa
     """
     _check_counts(nx, ny)
     _check_positive("radius", radius)
+    _check_origin(origin)
     ix, iy = np.meshgrid(np.arange(nx), np.arange(ny))
     x = origin[0] + 2.0 * radius * ix + radius * (iy % 2)
     y = origin[1] + np.sqrt(3.0) * radius * iy
@@ -97,6 +98,7 @@ def square_lattice(nx: int, ny: int, radius: float, origin=(0.0, 0.0)) -> Packin
     """
     _check_counts(nx, ny)
     _check_positive("radius", radius)
+    _check_origin(origin)
     ix, iy = np.meshgrid(np.arange(nx), np.arange(ny))
     pos = np.column_stack(
         [origin[0] + 2.0 * radius * ix.ravel(), origin[1] + 2.0 * radius * iy.ravel()]
@@ -106,10 +108,24 @@ def square_lattice(nx: int, ny: int, radius: float, origin=(0.0, 0.0)) -> Packin
 
 def _check_counts(nx, ny):
     for name, v in (("nx", nx), ("ny", ny)):
-        if int(v) != v or v < 1:
-            raise ValueError(f"{name} must be an integer >= 1, got {v!r}")
+        whole = isinstance(v, int | np.integer) and not isinstance(v, bool | np.bool_)
+        if not whole and isinstance(v, float | np.floating) and np.isfinite(v):
+            whole = float(v).is_integer()
+        if not whole or v < 1:
+            raise ValueError(f"{name} must be a whole number >= 1, got {v!r}")
+
+
+def _check_origin(origin):
+    try:
+        o = np.asarray(origin, dtype=np.float64)
+    except (TypeError, ValueError):
+        o = None
+    if o is None or o.shape != (2,) or not np.all(np.isfinite(o)):
+        raise ValueError(f"origin must be two finite numbers [m], got {origin!r}")
 
 
 def _check_positive(name, v):
+    if isinstance(v, bool | np.bool_) or not isinstance(v, int | float | np.integer | np.floating):
+        raise ValueError(f"{name} must be a finite number > 0, got {v!r} ({type(v).__name__})")
     if not (np.isfinite(v) and v > 0):
         raise ValueError(f"{name} must be a finite number > 0, got {v!r}")

@@ -51,6 +51,7 @@ from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 
 from particle_lattice import geometry, solid
+from particle_lattice.geometry.random_packing import RADIUS_RATIO_RANGE
 
 from ..simulation import Simulation
 from ..triggers import Trigger
@@ -151,8 +152,20 @@ class BlockCavingConfig:
     seed: int = 1
 
     def __post_init__(self):
-        if int(self.n_particles) != self.n_particles or self.n_particles < 200:
-            raise ValueError(f"n_particles must be an integer >= 200, got {self.n_particles!r}")
+        for name, low in (("n_particles", 200), ("min_grain_particles", 1), ("seed", 0)):
+            v = getattr(self, name)
+            if not _whole(v) or v < low:
+                raise ValueError(f"{name} must be an integer >= {low}, got {v!r}")
+        for name in (
+            "radius_min", "radius_max", "aspect", "particles_per_grain", "door_width",
+            "density", "thickness", "contact_stiffness", "bond_strength", "sample_interval",
+            "snapshot_interval", "removal_depth", "skin", "flow_time", "settle_time",
+            "shear_ratio", "friction_angle", "restitution", "bond_damping_ratio",
+            "settle_damping", "convexity", "stop_on_plateau", "plateau_tolerance",
+        ):  # fmt: skip
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, int | float | np.integer | np.floating):
+                raise ValueError(f"{name} must be a number, got {v!r}")
         for name in (
             "radius_min",
             "radius_max",
@@ -177,6 +190,38 @@ class BlockCavingConfig:
             raise ValueError(f"settle_damping must be in [0, 1), got {self.settle_damping!r}")
         if not 0.0 < self.restitution <= 1.0:
             raise ValueError(f"restitution must be in (0, 1], got {self.restitution!r}")
+        ranges = (  # name, low, high, high included, unit
+            ("shear_ratio", 0.0, math.inf, False, "ks / kn [-]"),
+            ("friction_angle", 0.0, 90.0, False, "[deg]"),
+            ("bond_damping_ratio", 0.0, 1.0, True, "fraction of critical damping [-]"),
+            ("convexity", 0.0, 1.0, True, "[-]"),
+            ("plateau_tolerance", 0.0, math.inf, False, "fraction of the mean grain mass [-]"),
+        )
+        for name, lo, hi, closed, unit in ranges:
+            v = getattr(self, name)
+            if not (lo <= v and (v <= hi if closed else v < hi)):
+                rb = "]" if closed else ")"
+                raise ValueError(f"{name} must be in [{lo:g}, {hi:g}{rb} {unit}, got {v!r}")
+        if not self.stop_on_plateau > 0:  # inf: never stop early
+            raise ValueError(
+                f"stop_on_plateau must be > 0 [s] (inf: never stop early), got "
+                f"{self.stop_on_plateau!r}"
+            )
+        ratio = self.radius_max / self.radius_min
+        lo, hi = RADIUS_RATIO_RANGE
+        if not lo <= ratio <= hi * (1.0 + 1e-12):
+            raise ValueError(
+                f"radius_max / radius_min must be in [{lo:g}, {hi:g}], got {ratio:g} "
+                f"(radius_min={self.radius_min!r}, radius_max={self.radius_max!r})"
+            )
+
+
+def _whole(v) -> bool:
+    if isinstance(v, bool | np.bool_):
+        return False
+    if isinstance(v, int | np.integer):
+        return True
+    return isinstance(v, float | np.floating) and math.isfinite(v) and float(v).is_integer()
 
 
 @dataclass
