@@ -12,6 +12,7 @@ from typing import NamedTuple
 import numpy as np
 
 from . import _kernels, _kernels_setup
+from .state import check_real
 
 
 @dataclass(frozen=True)
@@ -46,6 +47,16 @@ class ContactLaw:
     rolling_friction: float = 0.0
 
     def __post_init__(self):
+        for name in (
+            "normal_stiffness",
+            "shear_stiffness",
+            "friction_angle",
+            "normal_viscosity",
+            "shear_viscosity",
+            "rolling_stiffness",
+            "rolling_friction",
+        ):
+            check_real(name, getattr(self, name))
         if not (np.isfinite(self.normal_stiffness) and self.normal_stiffness > 0):
             raise ValueError(f"normal_stiffness must be in (0, inf), got {self.normal_stiffness!r}")
         for name in (
@@ -154,14 +165,17 @@ class Wall:
 
     def __post_init__(self):
         for name in ("start", "end", "velocity"):
-            v = np.asarray(getattr(self, name), dtype=float)
+            try:
+                v = np.asarray(getattr(self, name), dtype=float)
+            except (TypeError, ValueError):
+                v = np.full(1, np.nan)
             if v.shape != (2,) or not np.all(np.isfinite(v)):
                 raise ValueError(
                     f"wall {name} must be two finite numbers, got {getattr(self, name)!r}"
                 )
         if np.allclose(self.start, self.end):
             raise ValueError(f"wall start and end coincide: {self.start}")
-        if not self.remove_at >= 0:
+        if not check_real("remove_at", self.remove_at) >= 0:
             raise ValueError(f"remove_at must be >= 0 [s], got {self.remove_at!r}")
 
 

@@ -32,6 +32,7 @@ from .state import (
     BondClassTable,
     Bonds,
     Particles,
+    check_real,
 )
 from .timestep import stable_time_step
 
@@ -295,11 +296,13 @@ class LatticeModel:
         self._viscosity = bool(viscosity)
         self._track_energy = bool(track_energy)
         self.parallel = parallel
-        if not (np.isfinite(time)):
+        if not np.isfinite(check_real("time", time)):
             raise ValueError(f"time must be a finite number [s], got {time!r}")
         self.time = float(time)
         self.step_count = 0
-        if thickness is not None and not (np.isfinite(thickness) and thickness > 0):
+        if thickness is not None and not (
+            np.isfinite(check_real("thickness", thickness)) and thickness > 0
+        ):
             raise ValueError(
                 f"thickness must be a finite number > 0 [m] or None, got {thickness!r}"
             )
@@ -337,7 +340,7 @@ class LatticeModel:
         self._wall_law = wall_law
         if skin is None:
             skin = 0.3 * float(particles.radius.min()) if particles.n else 0.0
-        if not (np.isfinite(skin) and skin > 0):
+        if not (np.isfinite(check_real("skin", skin)) and skin > 0):
             raise ValueError(f"skin must be a finite number > 0 [m], got {skin!r}")
         self._skin = float(skin)
         self._c_params = (contact_law or ContactLaw(1.0, 0.0)).params()
@@ -560,6 +563,7 @@ class LatticeModel:
         ``allow_unstable=True`` accepts any finite positive step: only for experiments on the
         stability limit itself (the run may diverge, or break bonds by the instability).
         """
+        dt = check_real("time_step", dt)
         limit = self.stable_time_step()
         if not (np.isfinite(dt) and dt > 0):
             raise ValueError(f"time_step must be a finite number > 0 [s], got {dt!r}")
@@ -590,7 +594,7 @@ class LatticeModel:
         raised naming both limits (lower the step with `set_time_step` first).
         """
         n = self.particles.n
-        arr = np.asarray(omega2, dtype=float)
+        arr = _as_float_array("omega2", omega2)
         if arr.ndim == 0:
             arr = np.full(n, float(arr))
         if arr.shape != (n,):
@@ -718,12 +722,12 @@ class LatticeModel:
         half a step before t (docs/design.md, motion and time step).
         """
         n = self.particles.n
-        f = np.asarray(force, dtype=float)
+        f = _as_float_array("force", force)
         if f.shape != (n, 2):
             raise ValueError(f"force must have shape ({n}, 2) [N], got shape {f.shape}")
         _check_finite_rows("force", f)
         if torque is not None:
-            t = np.asarray(torque, dtype=float)
+            t = _as_float_array("torque", torque)
             if t.shape != (n,):
                 raise ValueError(f"torque must have shape ({n},) [N m], got shape {t.shape}")
             _check_finite_rows("torque", t)
@@ -733,7 +737,10 @@ class LatticeModel:
     def _particle_index(self, index, name: str) -> np.ndarray:
         """Validated particle indices (integers in range, or a boolean mask of length n)."""
         n = self.particles.n
-        idx = np.asarray(index)
+        try:
+            idx = np.asarray(index)
+        except ValueError as err:  # ragged nesting
+            raise ValueError(f"{name} must be integer particle indices, got {index!r}") from err
         if idx.dtype == bool:
             if idx.shape != (n,):
                 raise ValueError(f"{name} as a mask must have shape ({n},), got {idx.shape}")
@@ -1159,19 +1166,26 @@ def _new_walls(walls, n: int, time: float) -> _kernels.WallArrays:
 
 
 def _checked_damping(value) -> float:
+    check_real("local_damping", value)
     if not (np.isfinite(value) and 0.0 <= value < 1.0):
         raise ValueError(f"local_damping must be in [0, 1), got {value!r}")
     return float(value)
 
 
 def _checked_interval(value) -> int:
-    if int(value) != value or int(value) < 1:
+    whole = isinstance(value, int | np.integer) and not isinstance(value, bool | np.bool_)
+    if not whole and isinstance(value, float | np.floating) and np.isfinite(value):
+        whole = float(value).is_integer()
+    if not whole or int(value) < 1:
         raise ValueError(f"check_interval must be an integer >= 1, got {value!r}")
     return int(value)
 
 
 def _checked_gravity(value) -> tuple[float, float]:
-    g = np.asarray(value, dtype=float)
+    try:
+        g = np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        g = np.full(1, np.nan)
     if g.shape != (2,) or not np.all(np.isfinite(g)):
         raise ValueError(f"gravity must be two finite numbers [m/s^2], got {value!r}")
     return (float(g[0]), float(g[1]))
@@ -1195,6 +1209,8 @@ def _checked_step_count(value) -> int:
 
 
 def _as_float_array(name: str, value) -> np.ndarray:
+    if isinstance(value, str | bytes) or value is None:
+        raise ValueError(f"{name} must be numbers, got {value!r}")
     try:
         return np.asarray(value, dtype=float)
     except (TypeError, ValueError) as err:

@@ -191,7 +191,7 @@ class BondClass:
         ):
             _check_range(name, getattr(self, name), 0.0, np.inf)
         for name in ("tensile_force", "cohesion_force"):
-            v = getattr(self, name)
+            v = check_real(name, getattr(self, name))
             if not (v >= 0.0):  # inf allowed, nan refused
                 raise ValueError(f"{name} must be >= 0 [N] (inf for unbreakable), got {v!r}")
         _check_range("friction_angle", self.friction_angle, 0.0, 90.0, high_open=True)
@@ -462,12 +462,21 @@ _BOND_FIELDS = (
 )
 
 
+def check_real(name: str, v) -> float:
+    """``v`` as a float if it is a real number (not bool, str, None or an array), else refuse."""
+    if isinstance(v, bool | np.bool_) or not isinstance(v, int | float | np.integer | np.floating):
+        raise ValueError(f"{name} must be a real number, got {v!r} ({type(v).__name__})")
+    return float(v)
+
+
 def _check_positive(name, v):
+    check_real(name, v)
     if not (np.isfinite(v) and v > 0):
         raise ValueError(f"{name} must be a finite number > 0, got {v!r}")
 
 
 def _check_range(name, v, lo, hi, low_open=False, high_open=False):
+    check_real(name, v)
     ok = (
         bool(np.isfinite(v))
         and (v > lo if low_open else v >= lo)
