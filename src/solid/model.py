@@ -42,6 +42,21 @@ DEFAULT_SAFETY = 0.9  # default step = DEFAULT_SAFETY * predicted stable step
 MAX_POSITION_RADII = 1e11
 # Initial overlaps of pairs without a bond above this fraction of the smaller radius warn.
 OVERLAP_WARNING_FRACTION = 0.1
+# Energy-growth check (with track_energy): the mechanical energy (kinetic + stored) may not
+# exceed this multiple of the energy supplied (initial + external work) plus a floor.
+ENERGY_GROWTH_FACTOR = 2.0
+# Break-rate check: more than this fraction of the intact bonds yielding in a single step (and
+# at least BREAK_RATE_MIN_BONDS of them) is taken for an instability, not for fracture: a crack
+# tip advances less than one spacing per stable step.
+BREAK_RATE_FRACTION = 0.2
+BREAK_RATE_MIN_BONDS = 32
+# Steps after the start or an outside change (`prime`) that the break-rate check leaves out:
+# a state imposed beyond strength (sudden velocities, pre-stress) may fail many bonds at
+# once, while an instability needs steps to grow.
+BREAK_RATE_GRACE_STEPS = 3
+# Bond strain (|F| / (Kn (r_i + r_j))) above which the stable step is re-derived with the
+# geometric stiffness F_n / d of bonds in tension, and re-derived again when it grows by 10 %.
+GEOMETRIC_STRAIN = 0.01
 
 
 class UnstableTimeStep(ValueError):
@@ -252,6 +267,12 @@ class LatticeModel:
         "_verlet_rebuilds",
         "_verlet_seconds",
         "_removed_bond_counts",
+        "_unstable_allowed",
+        "_energy_floor",
+        "_intact_at_check",
+        "_time_at_check",
+        "_grace_until",
+        "_geometric_strain",
     )
 
     def __init__(
@@ -350,6 +371,9 @@ class LatticeModel:
         self._verlet_rebuilds = 0
         self._verlet_seconds = 0.0
         self._removed_bond_counts = np.zeros(4, dtype=np.int64)
+        self._unstable_allowed = False
+        self._geometric_strain = GEOMETRIC_STRAIN
+        self._energy_floor = _energy_floor(particles, bonds, classes, contact_law or wall_law)
         self.contacts = ContactState.empty(particles.n)
         self._ledger = _kernels.new_ledger()
         self._initial_energy = 0.0
@@ -370,6 +394,9 @@ class LatticeModel:
         if contact_law is not None:
             self._rebuild_contacts()
         self._initial_energy = self._mechanical_energy_now()
+        self._intact_at_check = int(np.count_nonzero(self.bonds.state == INTACT))
+        self._time_at_check = self.time
+        self._grace_until = self.time
 
     def __repr__(self) -> str:
         return (
@@ -538,24 +565,28 @@ class LatticeModel:
         ``sqrt(1 + alpha)``.
         """
         if self._stable is None:
-            extra = 0.0
-            law = self._contact_law or self._wall_law
-            if law is not None:
-                extra = contact_omega2_bound(
-                    self.particles, law, self._rotation, bool(self._walls_list)
-                )
-            # local damping amplifies the force of the highest mode up to (1 + alpha) F:
-            # the leapfrog limit becomes 2 / sqrt((1 + alpha) omega_max^2)
-            self._stable = stable_time_step(
-                self.particles,
-                self.bonds,
-                self.classes,
-                self._rotation,
-                self.viscous,
-                extra,
-                particle_omega2=self._extra_omega2,
-            ) / np.sqrt(1.0 + self._local_damping)
+            self._stable = self._limit_for(self.classes)
         return self._stable
+
+    def _limit_for(self, table: BondClassTable) -> float:
+        """Predicted stable step [s] with the bond class table ``table`` (see above)."""
+        extra = 0.0
+        law = self._contact_law or self._wall_law
+        if law is not None:
+            extra = contact_omega2_bound(
+                self.particles, law, self._rotation, bool(self._walls_list)
+            )
+        # local damping amplifies the force of the highest mode up to (1 + alpha) F:
+        # the leapfrog limit becomes 2 / sqrt((1 + alpha) omega_max^2)
+        return stable_time_step(
+            self.particles,
+            self.bonds,
+            table,
+            self._rotation,
+            self.viscous,
+            extra,
+            particle_omega2=self._extra_omega2,
+        ) / np.sqrt(1.0 + self._local_damping)
 
     def set_time_step(self, dt: float, *, allow_unstable: bool = False) -> None:
         """Set the step [s]; refuse one above the predicted stable limit.
@@ -569,6 +600,7 @@ class LatticeModel:
             raise ValueError(f"time_step must be a finite number > 0 [s], got {dt!r}")
         if allow_unstable:
             self._time_step = float(dt)
+            self._unstable_allowed = True
             return
         if np.isnan(limit):
             raise UnstableTimeStep(self._why_no_default_step(limit), float(dt), limit)
@@ -581,6 +613,7 @@ class LatticeModel:
                 limit,
             )
         self._time_step = float(dt)
+        self._unstable_allowed = False
 
     def set_extra_stiffness(self, omega2) -> None:
         """Add a per-particle bound ``omega2`` [1/s^2] to the stable step.
@@ -839,6 +872,7 @@ class LatticeModel:
         forces from the current velocities.
         """
         self.check()  # positions or velocities set from outside are checked first
+        self._grace_until = self.time + BREAK_RATE_GRACE_STEPS * self._time_step
         if self.step_count == 0:
             # velocities or holds set after construction count in the initial energy
             self._initial_energy = self._mechanical_energy_now()
@@ -963,6 +997,98 @@ class LatticeModel:
                 idx,
                 "velocity",
             )
+        self._check_break_rate()
+        self._check_energy_growth()
+        self._follow_geometric_stiffness()
+
+    def _check_break_rate(self) -> None:
+        """Refuse more than ``BREAK_RATE_FRACTION`` of the intact bonds yielding in one step."""
+        b = self.bonds
+        intact = int(np.count_nonzero(b.state == INTACT)) if b.n else 0
+        before, t0 = self._intact_at_check, self._time_at_check
+        self._intact_at_check, self._time_at_check = intact, self.time
+        lost = before - intact
+        if lost < max(BREAK_RATE_MIN_BONDS, BREAK_RATE_FRACTION * before):
+            return  # too few in the whole interval to exceed the rate in any one step
+        t_yield = b.time_yield[b.time_yield > max(t0, self._grace_until)]
+        if t_yield.size == 0:
+            return
+        step = np.floor((t_yield - t0) / self._time_step + 0.5).astype(np.int64)
+        counts = np.bincount(step - step.min())
+        worst = int(counts.max())
+        if worst >= max(BREAK_RATE_MIN_BONDS, BREAK_RATE_FRACTION * before):
+            at = t0 + (int(np.argmax(counts)) + step.min()) * self._time_step
+            raise SimulationDiverged(
+                f"break rate at step {self.step_count} (t = {self.time:.6g} s): {worst} of "
+                f"{before} intact bonds yielded in the single step at t = {at:.6g} s (more than "
+                f"{BREAK_RATE_FRACTION:g} of them); fracture cannot advance that fast, an "
+                f"instability can: most likely the time step {self._time_step:.6g} s is too "
+                f"large (predicted limit {self.stable_time_step():.6g} s)",
+                self.step_count,
+                None,
+                "bonds",
+            )
+
+    def _check_energy_growth(self) -> None:
+        """Refuse mechanical energy above ``ENERGY_GROWTH_FACTOR`` times the energy supplied."""
+        if not self._track_energy or self.step_count == 0:
+            return
+        e = self._ledger
+        mech = float(
+            e.kinetic[BOOKED] + e.bond_stored[BOOKED] + e.contact_stored[BOOKED]
+            + e.wall_stored[BOOKED]
+        )  # fmt: skip
+        supplied = float(e.initial[BOOKED] + e.external_work[BOOKED] + e.wall_work[BOOKED])
+        allowed = ENERGY_GROWTH_FACTOR * max(supplied, 0.0) + self._energy_floor
+        if mech > allowed:
+            raise SimulationDiverged(
+                f"energy growth at step {self.step_count} (t = {self.time:.6g} s): kinetic + "
+                f"stored energy {mech:.6g} J exceeds {ENERGY_GROWTH_FACTOR:g} x the energy "
+                f"supplied (initial + external work = {supplied:.6g} J); the run creates energy: "
+                f"most likely the time step {self._time_step:.6g} s is too large (predicted "
+                f"limit {self.stable_time_step():.6g} s)",
+                self.step_count,
+                None,
+                "energy",
+            )
+
+    def _follow_geometric_stiffness(self) -> None:
+        """Lower the step when stretched bonds' geometric stiffness ``F_n / d`` needs it.
+
+        The cached limit (`stable_time_step`) holds the bond springs only. Once a bond strain
+        exceeds ``GEOMETRIC_STRAIN`` (and each time it has grown by 10 % since), the limit is
+        re-derived with ``Ks + max(F_n, 0) / d`` (per class, the largest) in place of ``Ks``;
+        a step above it is lowered to ``DEFAULT_SAFETY`` times it with `TimeStepLowered`.
+        Skipped after ``set_time_step(..., allow_unstable=True)``.
+        """
+        b = self.bonds
+        if not b.n or self._unstable_allowed:
+            return
+        p = self.particles
+        kn = self.classes.kn[b.bond_class]
+        strain = np.hypot(b.force[:, 0], b.force[:, 1]) / (kn * (p.radius[b.i] + p.radius[b.j]))
+        worst = float(strain.max())
+        if worst <= self._geometric_strain:
+            return
+        self._geometric_strain = 1.1 * worst
+        fn, _ = self.bond_normal_shear()
+        length = np.linalg.norm(p.position[b.j] - p.position[b.i], axis=1)
+        live = b.state != SEPARATED
+        geo = np.zeros(self.classes.n_classes)
+        np.maximum.at(geo, b.bond_class[live], np.maximum(fn[live], 0.0) / length[live])
+        table = self.classes._replace(ks=self.classes.ks + geo)
+        limit = self._limit_for(table)
+        if self._time_step > limit:
+            new = DEFAULT_SAFETY * limit
+            warnings.warn(
+                f"stretched bonds (strain up to {worst:.3g}) add a geometric stiffness F_n / d "
+                f"of up to {geo.max():.6g} N/m: the time step is lowered from "
+                f"{self._time_step:.6g} s to {new:.6g} s at step {self.step_count} (limit "
+                f"{limit:.6g} s)",
+                TimeStepLowered,
+                stacklevel=4,
+            )
+            self._time_step = new
 
     # --- energy -----------------------------------------------------------------------------------
     def stored_energy(self) -> float:
@@ -1004,8 +1130,9 @@ class LatticeModel:
             t = self.time
             stored = self.stored_energy() + self.contact_stored_energy()
             contact = 0.0
-            # initial: the leapfrog energy 1/2 m v(-dt/2).v(+dt/2) + stored at the first step
-            initial = self._initial_energy
+            # before the first step the state is the start: whatever it holds (velocities,
+            # a pre-stress set after construction) is the initial energy
+            initial = kin + stored
         else:
             kin = float(e.kinetic[BOOKED])
             t = self.time - self._time_step
@@ -1146,6 +1273,7 @@ class LatticeModel:
         if self._extra_omega2 is not None:
             self._extra_omega2 = self._extra_omega2[old_of_new].copy()
         self._rebuild_topology(vis_prev)
+        self._intact_at_check = int(np.count_nonzero(self.bonds.state == INTACT))
 
 
 def _new_walls(walls, n: int, time: float) -> _kernels.WallArrays:
@@ -1321,3 +1449,17 @@ def _check_initial_pairs(particles: Particles, bonds: Bonds, contacts: bool) -> 
             LargeInitialOverlap,
             stacklevel=3,
         )
+
+
+def _energy_floor(particles, bonds, classes, law) -> float:
+    """Energy [J] below which the energy-growth check does not act.
+
+    Every bond and particle strained by 1e-6 of its size: the round-off of a model at rest
+    with nothing supplied.
+    """
+    kn = float(classes.kn.max()) if classes.n_classes else 0.0
+    if law is not None:
+        kn = max(kn, float(law.normal_stiffness))
+    size = 2.0 * float(particles.radius.mean()) if particles.n else 0.0
+    count = max(bonds.n, particles.n, 1)
+    return 0.5 * kn * (1e-6 * size) ** 2 * count
