@@ -133,7 +133,9 @@ FROM_PACKING_BAD = {
     "thickness": _bad(negative, st.just(0.0)),
     "gap_tolerance": _bad(negative, st.floats(1.0, 1e6, exclude_min=True)),
     "local_damping": _bad(negative, st.floats(1.0, 1e6)),
-    "check_interval": _bad(st.integers(-10, 0), st.floats(1.5, 2.5, exclude_max=True)),
+    "check_interval": _bad(
+        st.integers(-10, 0), st.floats(1.01, 9.99).filter(lambda v: not v.is_integer())
+    ),
     # None is the default for time_step and skin
     "time_step": _bad(negative, st.just(0.0), st.floats(1e-3, 1e3)).filter(_not_none),
     "gravity": st.one_of(wrong_type_point, st.tuples(non_finite, st.just(0.0)), st.just((0, 0, 0))),

@@ -871,7 +871,7 @@ class LatticeModel:
         (``invalidate()``): yields a pre-stress beyond strength at once and sets the viscous
         forces from the current velocities.
         """
-        self.check()  # positions or velocities set from outside are checked first
+        self._check_state()  # positions or velocities set from outside are checked first
         self._grace_until = self.time + BREAK_RATE_GRACE_STEPS * self._time_step
         if self.step_count == 0:
             # velocities or holds set after construction count in the initial energy
@@ -955,12 +955,25 @@ class LatticeModel:
         )
         self.step_count += done
         if rebuild:
-            self.check()  # a runaway or non-finite position must not reach the broad phase
+            self._check_state()  # a runaway or non-finite position must not reach the broad phase
             self._rebuild_contacts()
         return done
 
     def check(self) -> None:
-        """Raise `SimulationDiverged` on non-finite state or a particle moving > r/2 per step."""
+        """Raise `SimulationDiverged` on a diverged run (docs/solid.md, stepping).
+
+        Non-finite state, a position beyond ``MAX_POSITION_RADII`` radii, a particle moving
+        more than r/2 per step, a break rate above ``BREAK_RATE_FRACTION`` in one step, and
+        (with ``track_energy``) energy growth above ``ENERGY_GROWTH_FACTOR`` times the energy
+        supplied; then lowers the step if the geometric stiffness of stretched bonds needs it.
+        """
+        self._check_state()
+        self._check_break_rate()
+        self._check_energy_growth()
+        self._follow_geometric_stiffness()
+
+    def _check_state(self) -> None:
+        """Non-finite or runaway positions and velocities (before every broad phase too)."""
         p = self.particles
         for name, arr in (("position", p.position), ("velocity", p.velocity), ("spin", p.spin)):
             bad = ~np.isfinite(arr)
@@ -997,9 +1010,6 @@ class LatticeModel:
                 idx,
                 "velocity",
             )
-        self._check_break_rate()
-        self._check_energy_growth()
-        self._follow_geometric_stiffness()
 
     def _check_break_rate(self) -> None:
         """Refuse more than ``BREAK_RATE_FRACTION`` of the intact bonds yielding in one step."""
