@@ -102,6 +102,24 @@ def test_unbreakable_lattice_pulled_to_full_strain_stays_stable():
     assert abs(e.balance_error) < 0.05 * e.external_work
 
 
+def test_a_stiff_rock_lattice_pulled_to_full_strain_stops_with_the_stretch_named():
+    # Ks = Kr = Kn / 5: the step follows, but near 80 % strain the rate-form law creates
+    # energy at any step (halving it does not help): the energy check stops the run and
+    # names the stretch, instead of particles reaching km/s unnoticed
+    pk = geometry.triangular_lattice(12, 4, 0.005)
+    bond = solid.BondClass(4.6e10, 9.2e9, 9.2e9)
+    model = solid.LatticeModel.from_packing(pk, bond, 2700.0, 1.0, track_energy=True)
+    x = model.particles.position[:, 0]
+    left, right = np.flatnonzero(x < x.min() + 1e-9), np.flatnonzero(x > x.max() - 1e-9)
+    model.hold(left)
+    model.hold(right, velocity=(20.0, 0.0))
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", solid.TimeStepLowered)
+        with pytest.raises(solid.SimulationDiverged, match="bonds are stretched up to") as err:
+            _pull_to_full_strain(model, right, x.min(), x.max() - x.min())
+    assert err.value.quantity == "energy"
+
+
 def test_geometric_follow_is_off_for_an_explicitly_unstable_step():
     model, right, x0, length = _pulled_strip()
     model.set_time_step(model.time_step, allow_unstable=True)

@@ -981,7 +981,7 @@ class LatticeModel:
                 idx = int(np.flatnonzero(bad.reshape(p.n, -1).any(axis=1))[0])
                 raise SimulationDiverged(
                     f"non-finite {name} at step {self.step_count} (t = {self.time:.6g} s), "
-                    f"particle {idx}: {arr[idx]}",
+                    f"particle {idx}: {arr[idx]}{self._stretch_hint()}",
                     self.step_count,
                     idx,
                     name,
@@ -993,7 +993,7 @@ class LatticeModel:
                 f"runaway position at step {self.step_count} (t = {self.time:.6g} s), particle "
                 f"{idx}: {p.position[idx]} m is more than {MAX_POSITION_RADII:.0e} radii "
                 f"(r = {p.radius[idx]:.6g} m) from the origin, where float spacing no longer "
-                f"resolves contacts; the step or the loading is unstable",
+                f"resolves contacts; the step or the loading is unstable{self._stretch_hint()}",
                 self.step_count,
                 idx,
                 "position",
@@ -1005,11 +1005,27 @@ class LatticeModel:
             raise SimulationDiverged(
                 f"runaway velocity at step {self.step_count} (t = {self.time:.6g} s), particle "
                 f"{idx}: |v| = {speed[idx]:.6g} m/s moves it {ratio[idx]:.3g} radii per step "
-                f"(limit 0.5); the step or the loading is unstable",
+                f"(limit 0.5); the step or the loading is unstable{self._stretch_hint()}",
                 self.step_count,
                 idx,
                 "velocity",
             )
+
+    def _stretch_hint(self) -> str:
+        """A clause naming large bond stretches (above 10 %) as a likely cause, else ''."""
+        b, p = self.bonds, self.particles
+        if not b.n:
+            return ""
+        force = np.where(np.isfinite(b.force), b.force, 0.0)
+        kn = self.classes.kn[b.bond_class]
+        strain = np.hypot(force[:, 0], force[:, 1]) / (kn * (p.radius[b.i] + p.radius[b.j]))
+        worst = float(strain.max())
+        if not worst > 0.1:
+            return ""
+        return (
+            f"; bonds are stretched up to a strain of {worst:.3g}: at large stretches the "
+            f"rate-form law and its geometric stiffness may leave the step unstable"
+        )
 
     def _check_break_rate(self) -> None:
         """Refuse more than ``BREAK_RATE_FRACTION`` of the intact bonds yielding in one step."""
@@ -1033,7 +1049,7 @@ class LatticeModel:
                 f"{before} intact bonds yielded in the single step at t = {at:.6g} s (more than "
                 f"{BREAK_RATE_FRACTION:g} of them); fracture cannot advance that fast, an "
                 f"instability can: most likely the time step {self._time_step:.6g} s is too "
-                f"large (predicted limit {self.stable_time_step():.6g} s)",
+                f"large (predicted limit {self.stable_time_step():.6g} s){self._stretch_hint()}",
                 self.step_count,
                 None,
                 "bonds",
@@ -1056,7 +1072,7 @@ class LatticeModel:
                 f"stored energy {mech:.6g} J exceeds {ENERGY_GROWTH_FACTOR:g} x the energy "
                 f"supplied (initial + external work = {supplied:.6g} J); the run creates energy: "
                 f"most likely the time step {self._time_step:.6g} s is too large (predicted "
-                f"limit {self.stable_time_step():.6g} s)",
+                f"limit {self.stable_time_step():.6g} s){self._stretch_hint()}",
                 self.step_count,
                 None,
                 "energy",
@@ -1086,7 +1102,7 @@ class LatticeModel:
         live = b.state != SEPARATED
         geo = np.zeros(self.classes.n_classes)
         np.maximum.at(geo, b.bond_class[live], np.maximum(fn[live], 0.0) / length[live])
-        table = self.classes._replace(ks=self.classes.ks + geo)
+        table = self.classes._replace(ks=self.classes.ks + geo, kr=self.classes.kr + geo)
         limit = self._limit_for(table)
         if self._time_step > limit:
             new = DEFAULT_SAFETY * limit
