@@ -272,6 +272,7 @@ class LatticeModel:
         "_intact_at_check",
         "_time_at_check",
         "_grace_until",
+        "_bond_scale",
         "_geometric_strain",
     )
 
@@ -460,6 +461,7 @@ class LatticeModel:
             self._walls = w._replace(energy_blocks=np.zeros((npb, 2)), force_blocks=force_blocks)
         self._stable = None
         self._primed = False
+        self._bond_scale = None
 
     # --- fixed options ----------------------------------------------------------------------
     @property
@@ -986,7 +988,9 @@ class LatticeModel:
                     idx,
                     name,
                 )
-        far = np.abs(p.position).max(axis=1) > MAX_POSITION_RADII * p.radius if p.n else []
+        far = []
+        if p.n and np.abs(p.position).max() > MAX_POSITION_RADII * p.radius.min():
+            far = np.abs(p.position).max(axis=1) > MAX_POSITION_RADII * p.radius
         if np.any(far):
             idx = int(np.flatnonzero(far)[0])
             raise SimulationDiverged(
@@ -1091,6 +1095,13 @@ class LatticeModel:
         if not b.n or self._unstable_allowed:
             return
         p = self.particles
+        if self._bond_scale is None:  # smallest Kn (r_i + r_j): a force [N] per unit strain
+            kn = self.classes.kn[b.bond_class]
+            self._bond_scale = float(np.min(kn * (p.radius[b.i] + p.radius[b.j])))
+        # cheap bound first (one pass): the largest force over the smallest scale
+        bound = np.sqrt(np.max(np.einsum("ij,ij->i", b.force, b.force))) / self._bond_scale
+        if bound <= self._geometric_strain:
+            return
         kn = self.classes.kn[b.bond_class]
         strain = np.hypot(b.force[:, 0], b.force[:, 1]) / (kn * (p.radius[b.i] + p.radius[b.j]))
         worst = float(strain.max())
