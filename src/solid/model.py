@@ -989,7 +989,7 @@ class LatticeModel:
                     name,
                 )
         far = []
-        if p.n and np.abs(p.position).max() > MAX_POSITION_RADII * p.radius.min():
+        if p.n and max(p.position.max(), -p.position.min()) > MAX_POSITION_RADII * p.radius.min():
             far = np.abs(p.position).max(axis=1) > MAX_POSITION_RADII * p.radius
         if np.any(far):
             idx = int(np.flatnonzero(far)[0])
@@ -1098,8 +1098,8 @@ class LatticeModel:
         if self._bond_scale is None:  # smallest Kn (r_i + r_j): a force [N] per unit strain
             kn = self.classes.kn[b.bond_class]
             self._bond_scale = float(np.min(kn * (p.radius[b.i] + p.radius[b.j])))
-        # cheap bound first (one pass): the largest force over the smallest scale
-        bound = np.sqrt(np.max(np.einsum("ij,ij->i", b.force, b.force))) / self._bond_scale
+        # cheap bound first (two reductions, no temporaries): |F| <= sqrt(2) max |F_x|, |F_y|
+        bound = np.sqrt(2.0) * max(b.force.max(), -b.force.min()) / self._bond_scale
         if bound <= self._geometric_strain:
             return
         kn = self.classes.kn[b.bond_class]
