@@ -32,10 +32,31 @@ from .state import (
     BondClassTable,
     Bonds,
     Particles,
+    check_real,
 )
 from .timestep import stable_time_step
 
 DEFAULT_SAFETY = 0.9  # default step = DEFAULT_SAFETY * predicted stable step
+# A coordinate beyond this many radii of its particle has a float spacing above ~2e-5 radii:
+# contacts are no longer resolved and the cell grid of the broad phase would overflow.
+MAX_POSITION_RADII = 1e11
+# Initial overlaps of pairs without a bond above this fraction of the smaller radius warn.
+OVERLAP_WARNING_FRACTION = 0.1
+# Energy-growth check (with track_energy): the mechanical energy (kinetic + stored) may not
+# exceed this multiple of the energy supplied (initial + external work) plus a floor.
+ENERGY_GROWTH_FACTOR = 2.0
+# Break-rate check: more than this fraction of the intact bonds yielding in a single step (and
+# at least BREAK_RATE_MIN_BONDS of them) is taken for an instability, not for fracture: a crack
+# tip advances less than one spacing per stable step.
+BREAK_RATE_FRACTION = 0.2
+BREAK_RATE_MIN_BONDS = 32
+# Steps after the start or an outside change (`prime`) that the break-rate check leaves out:
+# a state imposed beyond strength (sudden velocities, pre-stress) may fail many bonds at
+# once, while an instability needs steps to grow.
+BREAK_RATE_GRACE_STEPS = 3
+# Bond strain (|F| / (Kn (r_i + r_j))) above which the stable step is re-derived with the
+# geometric stiffness F_n / d of bonds in tension, and re-derived again when it grows by 10 %.
+GEOMETRIC_STRAIN = 0.01
 
 
 class UnstableTimeStep(ValueError):
@@ -52,6 +73,14 @@ class UnstableTimeStep(ValueError):
 
 class TimeStepLowered(UserWarning):
     """`LatticeModel.hold` or `LatticeModel.release` lowered the time step below the new limit."""
+
+
+class LargeInitialOverlap(UserWarning):
+    """Disks without a bond overlap at construction by a large fraction of a radius.
+
+    More than ``OVERLAP_WARNING_FRACTION`` of the smaller radius: the contact law will push
+    them apart at once (at km/s for a stiff law and a deep overlap).
+    """
 
 
 class SimulationDiverged(RuntimeError):
@@ -238,6 +267,13 @@ class LatticeModel:
         "_verlet_rebuilds",
         "_verlet_seconds",
         "_removed_bond_counts",
+        "_unstable_allowed",
+        "_energy_floor",
+        "_intact_at_check",
+        "_time_at_check",
+        "_grace_until",
+        "_bond_scale",
+        "_geometric_strain",
     )
 
     def __init__(
@@ -266,6 +302,7 @@ class LatticeModel:
             raise TypeError(f"bonds must be solid.Bonds, got {type(bonds).__name__}")
         if not isinstance(classes, BondClassTable):
             raise TypeError(f"classes must be solid.BondClassTable, got {type(classes).__name__}")
+        _check_particle_arrays(particles)
         for name in ("radius", "mass", "inertia"):
             arr = getattr(particles, name)
             bad = ~(np.isfinite(arr) & (arr > 0))
@@ -281,11 +318,13 @@ class LatticeModel:
         self._viscosity = bool(viscosity)
         self._track_energy = bool(track_energy)
         self.parallel = parallel
-        if not (np.isfinite(time)):
+        if not np.isfinite(check_real("time", time)):
             raise ValueError(f"time must be a finite number [s], got {time!r}")
         self.time = float(time)
         self.step_count = 0
-        if thickness is not None and not (np.isfinite(thickness) and thickness > 0):
+        if thickness is not None and not (
+            np.isfinite(check_real("thickness", thickness)) and thickness > 0
+        ):
             raise ValueError(
                 f"thickness must be a finite number > 0 [m] or None, got {thickness!r}"
             )
@@ -294,8 +333,14 @@ class LatticeModel:
         self._check_interval = _checked_interval(check_interval)
         self._gravity = _checked_gravity(gravity)
         nb = bonds.n
+        _check_bond_arrays(bonds)
         if nb and (bonds.i.max() >= particles.n or bonds.j.max() >= particles.n):
-            raise ValueError("bond particle index out of range")
+            raise ValueError(
+                f"bond particle index out of range: bonds.i, bonds.j must be in "
+                f"[0, {particles.n - 1}], got max {int(max(bonds.i.max(), bonds.j.max()))}"
+            )
+        if nb and (bonds.i.min() < 0 or np.any(bonds.i >= bonds.j)):
+            raise ValueError("bonds must join i < j with i >= 0 (build them with Bonds.from_pairs)")
         if nb and int(bonds.bond_class.max()) >= classes.n_classes:
             raise ValueError(
                 f"bond_class {int(bonds.bond_class.max())} has no entry in the class table "
@@ -317,7 +362,7 @@ class LatticeModel:
         self._wall_law = wall_law
         if skin is None:
             skin = 0.3 * float(particles.radius.min()) if particles.n else 0.0
-        if not (np.isfinite(skin) and skin > 0):
+        if not (np.isfinite(check_real("skin", skin)) and skin > 0):
             raise ValueError(f"skin must be a finite number > 0 [m], got {skin!r}")
         self._skin = float(skin)
         self._c_params = (contact_law or ContactLaw(1.0, 0.0)).params()
@@ -327,6 +372,9 @@ class LatticeModel:
         self._verlet_rebuilds = 0
         self._verlet_seconds = 0.0
         self._removed_bond_counts = np.zeros(4, dtype=np.int64)
+        self._unstable_allowed = False
+        self._geometric_strain = GEOMETRIC_STRAIN
+        self._energy_floor = _energy_floor(particles, bonds, classes, contact_law or wall_law)
         self.contacts = ContactState.empty(particles.n)
         self._ledger = _kernels.new_ledger()
         self._initial_energy = 0.0
@@ -336,6 +384,7 @@ class LatticeModel:
         self._primed = False
         self._time_step = None
         self._rebuild_topology()
+        _check_initial_pairs(particles, bonds, contact_law is not None or bool(walls))
         limit = self.stable_time_step()
         if time_step is None:
             if not np.isfinite(limit):
@@ -346,6 +395,9 @@ class LatticeModel:
         if contact_law is not None:
             self._rebuild_contacts()
         self._initial_energy = self._mechanical_energy_now()
+        self._intact_at_check = int(np.count_nonzero(self.bonds.state == INTACT))
+        self._time_at_check = self.time
+        self._grace_until = self.time
 
     def __repr__(self) -> str:
         return (
@@ -409,6 +461,7 @@ class LatticeModel:
             self._walls = w._replace(energy_blocks=np.zeros((npb, 2)), force_blocks=force_blocks)
         self._stable = None
         self._primed = False
+        self._bond_scale = None
 
     # --- fixed options ----------------------------------------------------------------------
     @property
@@ -514,24 +567,28 @@ class LatticeModel:
         ``sqrt(1 + alpha)``.
         """
         if self._stable is None:
-            extra = 0.0
-            law = self._contact_law or self._wall_law
-            if law is not None:
-                extra = contact_omega2_bound(
-                    self.particles, law, self._rotation, bool(self._walls_list)
-                )
-            # local damping amplifies the force of the highest mode up to (1 + alpha) F:
-            # the leapfrog limit becomes 2 / sqrt((1 + alpha) omega_max^2)
-            self._stable = stable_time_step(
-                self.particles,
-                self.bonds,
-                self.classes,
-                self._rotation,
-                self.viscous,
-                extra,
-                particle_omega2=self._extra_omega2,
-            ) / np.sqrt(1.0 + self._local_damping)
+            self._stable = self._limit_for(self.classes)
         return self._stable
+
+    def _limit_for(self, table: BondClassTable) -> float:
+        """Predicted stable step [s] with the bond class table ``table`` (see above)."""
+        extra = 0.0
+        law = self._contact_law or self._wall_law
+        if law is not None:
+            extra = contact_omega2_bound(
+                self.particles, law, self._rotation, bool(self._walls_list)
+            )
+        # local damping amplifies the force of the highest mode up to (1 + alpha) F:
+        # the leapfrog limit becomes 2 / sqrt((1 + alpha) omega_max^2)
+        return stable_time_step(
+            self.particles,
+            self.bonds,
+            table,
+            self._rotation,
+            self.viscous,
+            extra,
+            particle_omega2=self._extra_omega2,
+        ) / np.sqrt(1.0 + self._local_damping)
 
     def set_time_step(self, dt: float, *, allow_unstable: bool = False) -> None:
         """Set the step [s]; refuse one above the predicted stable limit.
@@ -539,11 +596,13 @@ class LatticeModel:
         ``allow_unstable=True`` accepts any finite positive step: only for experiments on the
         stability limit itself (the run may diverge, or break bonds by the instability).
         """
+        dt = check_real("time_step", dt)
         limit = self.stable_time_step()
         if not (np.isfinite(dt) and dt > 0):
             raise ValueError(f"time_step must be a finite number > 0 [s], got {dt!r}")
         if allow_unstable:
             self._time_step = float(dt)
+            self._unstable_allowed = True
             return
         if np.isnan(limit):
             raise UnstableTimeStep(self._why_no_default_step(limit), float(dt), limit)
@@ -556,6 +615,7 @@ class LatticeModel:
                 limit,
             )
         self._time_step = float(dt)
+        self._unstable_allowed = False
 
     def set_extra_stiffness(self, omega2) -> None:
         """Add a per-particle bound ``omega2`` [1/s^2] to the stable step.
@@ -569,7 +629,7 @@ class LatticeModel:
         raised naming both limits (lower the step with `set_time_step` first).
         """
         n = self.particles.n
-        arr = np.asarray(omega2, dtype=float)
+        arr = _as_float_array("omega2", omega2)
         if arr.ndim == 0:
             arr = np.full(n, float(arr))
         if arr.shape != (n,):
@@ -636,11 +696,23 @@ class LatticeModel:
                 raise ValueError(f"dofs must be 'all' or letters from 'xyr', got {dofs!r}")
             mask = np.uint8(sum(int(bits[c]) for c in set(dofs)))
         index = self._particle_index(index, "index")
-        v = np.zeros(2) if velocity is None else np.asarray(velocity, dtype=float)
+        k = int(np.size(index))
+        v = np.zeros(2) if velocity is None else _as_float_array("velocity", velocity)
+        if v.shape not in ((2,), (k, 2)) or (np.ndim(index) == 0 and v.shape != (2,)):
+            raise ValueError(
+                f"velocity must have shape (2,) or ({k}, 2) [m/s] for {k} particles, got shape "
+                f"{v.shape}"
+            )
         if not np.all(np.isfinite(v)):
             raise ValueError(f"velocity must be finite [m/s], got {velocity!r}")
-        if spin is not None and not np.all(np.isfinite(spin)):
-            raise ValueError(f"spin must be finite [rad/s], got {spin!r}")
+        if spin is not None:
+            spin = _as_float_array("spin", spin)
+            if spin.shape not in ((), (k,)) or (np.ndim(index) == 0 and spin.shape != ()):
+                raise ValueError(
+                    f"spin must be a number or have shape ({k},) [rad/s], got shape {spin.shape}"
+                )
+            if not np.all(np.isfinite(spin)):
+                raise ValueError(f"spin must be finite [rad/s], got {spin!r}")
         p = self.particles
         p.constraint[index] |= mask
         if mask & HOLD_X:
@@ -685,12 +757,12 @@ class LatticeModel:
         half a step before t (docs/design.md, motion and time step).
         """
         n = self.particles.n
-        f = np.asarray(force, dtype=float)
+        f = _as_float_array("force", force)
         if f.shape != (n, 2):
             raise ValueError(f"force must have shape ({n}, 2) [N], got shape {f.shape}")
         _check_finite_rows("force", f)
         if torque is not None:
-            t = np.asarray(torque, dtype=float)
+            t = _as_float_array("torque", torque)
             if t.shape != (n,):
                 raise ValueError(f"torque must have shape ({n},) [N m], got shape {t.shape}")
             _check_finite_rows("torque", t)
@@ -700,7 +772,10 @@ class LatticeModel:
     def _particle_index(self, index, name: str) -> np.ndarray:
         """Validated particle indices (integers in range, or a boolean mask of length n)."""
         n = self.particles.n
-        idx = np.asarray(index)
+        try:
+            idx = np.asarray(index)
+        except ValueError as err:  # ragged nesting
+            raise ValueError(f"{name} must be integer particle indices, got {index!r}") from err
         if idx.dtype == bool:
             if idx.shape != (n,):
                 raise ValueError(f"{name} as a mask must have shape ({n},), got {idx.shape}")
@@ -717,9 +792,7 @@ class LatticeModel:
     # --- stepping -------------------------------------------------------------------------------
     def step(self, n_steps: int = 1) -> None:
         """Advance ``n_steps`` leapfrog steps, checking for divergence every ``check_interval``."""
-        if int(n_steps) != n_steps or n_steps < 0:
-            raise ValueError(f"n_steps must be an integer >= 0, got {n_steps!r}")
-        remaining = int(n_steps)
+        remaining = _checked_step_count(n_steps)
         while remaining > 0:
             chunk = min(remaining, self._check_interval)
             chunk = min(chunk, self._steps_to_next_wall_event())
@@ -800,6 +873,8 @@ class LatticeModel:
         (``invalidate()``): yields a pre-stress beyond strength at once and sets the viscous
         forces from the current velocities.
         """
+        self._check_state()  # positions or velocities set from outside are checked first
+        self._grace_until = self.time + BREAK_RATE_GRACE_STEPS * self._time_step
         if self.step_count == 0:
             # velocities or holds set after construction count in the initial energy
             self._initial_energy = self._mechanical_energy_now()
@@ -882,11 +957,25 @@ class LatticeModel:
         )
         self.step_count += done
         if rebuild:
+            self._check_state()  # a runaway or non-finite position must not reach the broad phase
             self._rebuild_contacts()
         return done
 
     def check(self) -> None:
-        """Raise `SimulationDiverged` on non-finite state or a particle moving > r/2 per step."""
+        """Raise `SimulationDiverged` on a diverged run (docs/solid.md, stepping).
+
+        Non-finite state, a position beyond ``MAX_POSITION_RADII`` radii, a particle moving
+        more than r/2 per step, a break rate above ``BREAK_RATE_FRACTION`` in one step, and
+        (with ``track_energy``) energy growth above ``ENERGY_GROWTH_FACTOR`` times the energy
+        supplied; then lowers the step if the geometric stiffness of stretched bonds needs it.
+        """
+        self._check_state()
+        self._check_break_rate()
+        self._check_energy_growth()
+        self._follow_geometric_stiffness()
+
+    def _check_state(self) -> None:
+        """Non-finite or runaway positions and velocities (before every broad phase too)."""
         p = self.particles
         for name, arr in (("position", p.position), ("velocity", p.velocity), ("spin", p.spin)):
             bad = ~np.isfinite(arr)
@@ -894,11 +983,25 @@ class LatticeModel:
                 idx = int(np.flatnonzero(bad.reshape(p.n, -1).any(axis=1))[0])
                 raise SimulationDiverged(
                     f"non-finite {name} at step {self.step_count} (t = {self.time:.6g} s), "
-                    f"particle {idx}: {arr[idx]}",
+                    f"particle {idx}: {arr[idx]}{self._stretch_hint()}",
                     self.step_count,
                     idx,
                     name,
                 )
+        far = []
+        if p.n and max(p.position.max(), -p.position.min()) > MAX_POSITION_RADII * p.radius.min():
+            far = np.abs(p.position).max(axis=1) > MAX_POSITION_RADII * p.radius
+        if np.any(far):
+            idx = int(np.flatnonzero(far)[0])
+            raise SimulationDiverged(
+                f"runaway position at step {self.step_count} (t = {self.time:.6g} s), particle "
+                f"{idx}: {p.position[idx]} m is more than {MAX_POSITION_RADII:.0e} radii "
+                f"(r = {p.radius[idx]:.6g} m) from the origin, where float spacing no longer "
+                f"resolves contacts; the step or the loading is unstable{self._stretch_hint()}",
+                self.step_count,
+                idx,
+                "position",
+            )
         speed = np.sqrt(np.einsum("ij,ij->i", p.velocity, p.velocity))
         ratio = speed * self._time_step / p.radius
         idx = int(np.argmax(ratio)) if p.n else 0
@@ -906,11 +1009,123 @@ class LatticeModel:
             raise SimulationDiverged(
                 f"runaway velocity at step {self.step_count} (t = {self.time:.6g} s), particle "
                 f"{idx}: |v| = {speed[idx]:.6g} m/s moves it {ratio[idx]:.3g} radii per step "
-                f"(limit 0.5); the step or the loading is unstable",
+                f"(limit 0.5); the step or the loading is unstable{self._stretch_hint()}",
                 self.step_count,
                 idx,
                 "velocity",
             )
+
+    def _stretch_hint(self) -> str:
+        """A clause naming large bond stretches (above 10 %) as a likely cause, else ''."""
+        b, p = self.bonds, self.particles
+        if not b.n:
+            return ""
+        force = np.where(np.isfinite(b.force), b.force, 0.0)
+        kn = self.classes.kn[b.bond_class]
+        strain = np.hypot(force[:, 0], force[:, 1]) / (kn * (p.radius[b.i] + p.radius[b.j]))
+        worst = float(strain.max())
+        if not worst > 0.1:
+            return ""
+        return (
+            f"; bonds are stretched up to a strain of {worst:.3g}: at large stretches the "
+            f"rate-form law and its geometric stiffness may leave the step unstable"
+        )
+
+    def _check_break_rate(self) -> None:
+        """Refuse more than ``BREAK_RATE_FRACTION`` of the intact bonds yielding in one step."""
+        b = self.bonds
+        intact = int(np.count_nonzero(b.state == INTACT)) if b.n else 0
+        before, t0 = self._intact_at_check, self._time_at_check
+        self._intact_at_check, self._time_at_check = intact, self.time
+        lost = before - intact
+        if lost < max(BREAK_RATE_MIN_BONDS, BREAK_RATE_FRACTION * before):
+            return  # too few in the whole interval to exceed the rate in any one step
+        t_yield = b.time_yield[b.time_yield > max(t0, self._grace_until)]
+        if t_yield.size == 0:
+            return
+        step = np.floor((t_yield - t0) / self._time_step + 0.5).astype(np.int64)
+        counts = np.bincount(step - step.min())
+        worst = int(counts.max())
+        if worst >= max(BREAK_RATE_MIN_BONDS, BREAK_RATE_FRACTION * before):
+            at = t0 + (int(np.argmax(counts)) + step.min()) * self._time_step
+            raise SimulationDiverged(
+                f"break rate at step {self.step_count} (t = {self.time:.6g} s): {worst} of "
+                f"{before} intact bonds yielded in the single step at t = {at:.6g} s (more than "
+                f"{BREAK_RATE_FRACTION:g} of them); fracture cannot advance that fast, an "
+                f"instability can: most likely the time step {self._time_step:.6g} s is too "
+                f"large (predicted limit {self.stable_time_step():.6g} s){self._stretch_hint()}",
+                self.step_count,
+                None,
+                "bonds",
+            )
+
+    def _check_energy_growth(self) -> None:
+        """Refuse mechanical energy above ``ENERGY_GROWTH_FACTOR`` times the energy supplied."""
+        if not self._track_energy or self.step_count == 0:
+            return
+        e = self._ledger
+        mech = float(
+            e.kinetic[BOOKED] + e.bond_stored[BOOKED] + e.contact_stored[BOOKED]
+            + e.wall_stored[BOOKED]
+        )  # fmt: skip
+        supplied = float(e.initial[BOOKED] + e.external_work[BOOKED] + e.wall_work[BOOKED])
+        allowed = ENERGY_GROWTH_FACTOR * max(supplied, 0.0) + self._energy_floor
+        if mech > allowed:
+            raise SimulationDiverged(
+                f"energy growth at step {self.step_count} (t = {self.time:.6g} s): kinetic + "
+                f"stored energy {mech:.6g} J exceeds {ENERGY_GROWTH_FACTOR:g} x the energy "
+                f"supplied (initial + external work = {supplied:.6g} J); the run creates energy: "
+                f"most likely the time step {self._time_step:.6g} s is too large (predicted "
+                f"limit {self.stable_time_step():.6g} s){self._stretch_hint()}",
+                self.step_count,
+                None,
+                "energy",
+            )
+
+    def _follow_geometric_stiffness(self) -> None:
+        """Lower the step when stretched bonds' geometric stiffness ``F_n / d`` needs it.
+
+        The cached limit (`stable_time_step`) holds the bond springs only. Once a bond strain
+        exceeds ``GEOMETRIC_STRAIN`` (and each time it has grown by 10 % since), the limit is
+        re-derived with ``Ks + max(F_n, 0) / d`` (per class, the largest) in place of ``Ks``;
+        a step above it is lowered to ``DEFAULT_SAFETY`` times it with `TimeStepLowered`.
+        Skipped after ``set_time_step(..., allow_unstable=True)``.
+        """
+        b = self.bonds
+        if not b.n or self._unstable_allowed:
+            return
+        p = self.particles
+        if self._bond_scale is None:  # smallest Kn (r_i + r_j): a force [N] per unit strain
+            kn = self.classes.kn[b.bond_class]
+            self._bond_scale = float(np.min(kn * (p.radius[b.i] + p.radius[b.j])))
+        # cheap bound first (two reductions, no temporaries): |F| <= sqrt(2) max |F_x|, |F_y|
+        bound = np.sqrt(2.0) * max(b.force.max(), -b.force.min()) / self._bond_scale
+        if bound <= self._geometric_strain:
+            return
+        kn = self.classes.kn[b.bond_class]
+        strain = np.hypot(b.force[:, 0], b.force[:, 1]) / (kn * (p.radius[b.i] + p.radius[b.j]))
+        worst = float(strain.max())
+        if worst <= self._geometric_strain:
+            return
+        self._geometric_strain = 1.1 * worst
+        fn, _ = self.bond_normal_shear()
+        length = np.linalg.norm(p.position[b.j] - p.position[b.i], axis=1)
+        live = b.state != SEPARATED
+        geo = np.zeros(self.classes.n_classes)
+        np.maximum.at(geo, b.bond_class[live], np.maximum(fn[live], 0.0) / length[live])
+        table = self.classes._replace(ks=self.classes.ks + geo, kr=self.classes.kr + geo)
+        limit = self._limit_for(table)
+        if self._time_step > limit:
+            new = DEFAULT_SAFETY * limit
+            warnings.warn(
+                f"stretched bonds (strain up to {worst:.3g}) add a geometric stiffness F_n / d "
+                f"of up to {geo.max():.6g} N/m: the time step is lowered from "
+                f"{self._time_step:.6g} s to {new:.6g} s at step {self.step_count} (limit "
+                f"{limit:.6g} s)",
+                TimeStepLowered,
+                stacklevel=4,
+            )
+            self._time_step = new
 
     # --- energy -----------------------------------------------------------------------------------
     def stored_energy(self) -> float:
@@ -952,8 +1167,9 @@ class LatticeModel:
             t = self.time
             stored = self.stored_energy() + self.contact_stored_energy()
             contact = 0.0
-            # initial: the leapfrog energy 1/2 m v(-dt/2).v(+dt/2) + stored at the first step
-            initial = self._initial_energy
+            # before the first step the state is the start: whatever it holds (velocities,
+            # a pre-stress set after construction) is the initial energy
+            initial = kin + stored
         else:
             kin = float(e.kinetic[BOOKED])
             t = self.time - self._time_step
@@ -1094,6 +1310,7 @@ class LatticeModel:
         if self._extra_omega2 is not None:
             self._extra_omega2 = self._extra_omega2[old_of_new].copy()
         self._rebuild_topology(vis_prev)
+        self._intact_at_check = int(np.count_nonzero(self.bonds.state == INTACT))
 
 
 def _new_walls(walls, n: int, time: float) -> _kernels.WallArrays:
@@ -1114,19 +1331,26 @@ def _new_walls(walls, n: int, time: float) -> _kernels.WallArrays:
 
 
 def _checked_damping(value) -> float:
+    check_real("local_damping", value)
     if not (np.isfinite(value) and 0.0 <= value < 1.0):
         raise ValueError(f"local_damping must be in [0, 1), got {value!r}")
     return float(value)
 
 
 def _checked_interval(value) -> int:
-    if int(value) != value or int(value) < 1:
+    whole = isinstance(value, int | np.integer) and not isinstance(value, bool | np.bool_)
+    if not whole and isinstance(value, float | np.floating) and np.isfinite(value):
+        whole = float(value).is_integer()
+    if not whole or int(value) < 1:
         raise ValueError(f"check_interval must be an integer >= 1, got {value!r}")
     return int(value)
 
 
 def _checked_gravity(value) -> tuple[float, float]:
-    g = np.asarray(value, dtype=float)
+    try:
+        g = np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        g = np.full(1, np.nan)
     if g.shape != (2,) or not np.all(np.isfinite(g)):
         raise ValueError(f"gravity must be two finite numbers [m/s^2], got {value!r}")
     return (float(g[0]), float(g[1]))
@@ -1137,3 +1361,142 @@ def _check_finite_rows(name: str, arr: np.ndarray) -> None:
     if bad.any():
         k = int(np.flatnonzero(bad.reshape(arr.shape[0], -1).any(axis=1))[0])
         raise ValueError(f"{name} must be finite; particle {k} has {arr[k]}")
+
+
+def _checked_step_count(value) -> int:
+    """``n_steps`` as an int: a whole, finite number >= 0 (bool and strings refused)."""
+    ok = isinstance(value, int | np.integer) and not isinstance(value, bool | np.bool_)
+    if not ok and isinstance(value, float | np.floating) and np.isfinite(value):
+        ok = float(value).is_integer()
+    if not ok or value < 0:
+        raise ValueError(f"n_steps must be a whole number >= 0, got {value!r}")
+    return int(value)
+
+
+def _as_float_array(name: str, value) -> np.ndarray:
+    if isinstance(value, str | bytes) or value is None:
+        raise ValueError(f"{name} must be numbers, got {value!r}")
+    try:
+        return np.asarray(value, dtype=float)
+    except (TypeError, ValueError) as err:
+        raise ValueError(f"{name} must be numbers, got {value!r}") from err
+
+
+_PARTICLE_SHAPES = (  # field, trailing shape, must be finite
+    ("position", (2,), True),
+    ("velocity", (2,), True),
+    ("angle", (), True),
+    ("spin", (), True),
+    ("radius", (), False),
+    ("mass", (), False),
+    ("inertia", (), False),
+    ("external_force", (2,), True),
+    ("external_torque", (), True),
+    ("constraint", (), False),
+    ("id", (), False),
+)
+
+
+def _check_particle_arrays(particles: Particles) -> None:
+    """Refuse particle fields of the wrong type, shape or (for state) non-finite values."""
+    pos = particles.position
+    if not isinstance(pos, np.ndarray) or pos.ndim != 2 or pos.shape[1] != 2:
+        shape = getattr(pos, "shape", None)
+        raise ValueError(f"particles.position must be an array of shape (n, 2) [m], got {shape}")
+    n = pos.shape[0]
+    for name, tail, finite in _PARTICLE_SHAPES:
+        arr = getattr(particles, name)
+        if not isinstance(arr, np.ndarray) or arr.shape != (n,) + tail:
+            shape = getattr(arr, "shape", type(arr).__name__)
+            raise ValueError(f"particles.{name} must have shape {(n,) + tail}, got {shape}")
+        want = {"constraint": "u", "id": "i"}.get(name, "f")
+        if arr.dtype.kind != want:
+            raise ValueError(
+                f"particles.{name} must have dtype kind {want!r} (as Particles.from_packing "
+                f"makes it), got {arr.dtype}"
+            )
+        if finite:
+            bad = ~np.isfinite(arr)
+            if bad.any():
+                k = int(np.flatnonzero(bad.reshape(n, -1).any(axis=1))[0])
+                raise ValueError(f"particles.{name} must be finite; particle {k} has {arr[k]}")
+    if particles.constraint.dtype != np.uint8:
+        raise ValueError(f"particles.constraint must be uint8, got {particles.constraint.dtype}")
+    far = np.abs(pos).max(axis=1) > MAX_POSITION_RADII * particles.radius if n else []
+    if np.any(far):
+        k = int(np.flatnonzero(far)[0])
+        raise ValueError(
+            f"particles.position of particle {k} ({pos[k]} m) is more than "
+            f"{MAX_POSITION_RADII:.0e} radii from the origin: shift the scene closer to it"
+        )
+
+
+def _check_bond_arrays(bonds: Bonds) -> None:
+    nb = bonds.i.shape[0] if isinstance(bonds.i, np.ndarray) else -1
+    shapes = {"force": (nb, 2)}
+    for name in ("i", "j", "bond_class", "force", "moment", "state", "mode"):
+        arr = getattr(bonds, name)
+        want = shapes.get(name, (nb,))
+        if not isinstance(arr, np.ndarray) or arr.shape != want:
+            shape = getattr(arr, "shape", type(arr).__name__)
+            raise ValueError(f"bonds.{name} must have shape {want}, got {shape}")
+    for name in ("force", "moment"):
+        bad = ~np.isfinite(getattr(bonds, name))
+        if bad.any():
+            k = int(np.flatnonzero(bad.reshape(nb, -1).any(axis=1))[0])
+            raise ValueError(f"bonds.{name} must be finite; bond {k} has {getattr(bonds, name)[k]}")
+
+
+def _check_initial_pairs(particles: Particles, bonds: Bonds, contacts: bool) -> None:
+    """Refuse coincident centres (naming the pair); warn on large overlaps that push apart.
+
+    Overlaps of pairs held by an intact bond do not push (the bond law is incremental), nor
+    do any without a contact law; the others above ``OVERLAP_WARNING_FRACTION`` of the
+    smaller radius warn with `LargeInitialOverlap`, naming the largest.
+    """
+    if particles.n < 2:
+        return
+    p = particles
+    bond_start = np.searchsorted(bonds.i, np.arange(p.n + 1)).astype(np.int64)
+    pi, pj, pb = _kernels_setup.build_pairs(p.position, p.radius, 0.0, bond_start, bonds.j)
+    if pi.size == 0:
+        return
+    d = np.linalg.norm(p.position[pj] - p.position[pi], axis=1)
+    same = np.flatnonzero(d == 0.0)
+    if same.size:
+        a, b = int(pi[same[0]]), int(pj[same[0]])
+        raise ValueError(
+            f"particles {a} and {b} have the same centre {p.position[a]} m ({same.size} such "
+            f"pairs): remove duplicates from the packing"
+        )
+    if not contacts:
+        return
+    free = pb < 0
+    if bonds.n:
+        free |= bonds.state[np.maximum(pb, 0)] == SEPARATED
+    smaller = np.minimum(p.radius[pi], p.radius[pj])
+    ratio = np.where(free, (p.radius[pi] + p.radius[pj] - d) / smaller, 0.0)
+    k = int(np.argmax(ratio))
+    if ratio[k] > OVERLAP_WARNING_FRACTION:
+        warnings.warn(
+            f"particles {int(pi[k])} and {int(pj[k])} overlap by {ratio[k]:.3g} of the smaller "
+            f"radius ({int(np.count_nonzero(ratio > OVERLAP_WARNING_FRACTION))} pairs above "
+            f"{OVERLAP_WARNING_FRACTION:g}) without a bond: the contact law will push them "
+            f"apart at once",
+            LargeInitialOverlap,
+            stacklevel=3,
+        )
+
+
+def _energy_floor(particles, bonds, classes, law) -> float:
+    """Energy [J] below which the energy-growth check does not act.
+
+    Every bond and particle strained by 1e-6 of its size: the round-off of a model at rest
+    with nothing supplied.
+    """
+    kn = float(classes.kn.max()) if classes.n_classes else 0.0
+    if law is not None:
+        kn = max(kn, float(law.normal_stiffness))
+    size = 2.0 * float(particles.radius.mean()) if particles.n else 0.0
+    count = max(bonds.n, particles.n, 1)
+    return 0.5 * kn * (1e-6 * size) ** 2 * count
