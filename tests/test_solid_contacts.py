@@ -1,5 +1,7 @@
 """Contacts and walls: detection against brute force, Newton 3, Coulomb cap, bond hand-off."""
 
+import warnings
+
 import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
@@ -13,14 +15,17 @@ RHO, T = 2500.0, 0.01
 
 
 def _loose(positions, radii, law, **kw):
+    """Random disks, deliberately overlapping (the contact tests want deep pairs)."""
     pk = geometry.Packing(positions, radii)
-    return solid.LatticeModel(
-        solid.Particles.from_packing(pk, RHO, T),
-        solid.Bonds.from_pairs(np.zeros((0, 2))),
-        solid.BondClassTable.from_classes([solid.BondClass(1.0, 0.0)]),
-        contact_law=law,
-        **kw,
-    )
+    with warnings.catch_warnings():  # the warning itself is tested in test_hardening_solid
+        warnings.simplefilter("ignore", solid.LargeInitialOverlap)
+        return solid.LatticeModel(
+            solid.Particles.from_packing(pk, RHO, T),
+            solid.Bonds.from_pairs(np.zeros((0, 2))),
+            solid.BondClassTable.from_classes([solid.BondClass(1.0, 0.0)]),
+            contact_law=law,
+            **kw,
+        )
 
 
 def _assert_gathered_pairwise(model, pi, pj, out):
