@@ -114,10 +114,11 @@ def _timed(fn, min_wall: float) -> tuple[int, float, float]:
 
 
 def _paired(fn, ref, min_wall: float, repeats: int = 5) -> tuple[int, float, float, float]:
-    """``fn`` against ``ref`` on the same step count, timed alternately; best of ``repeats``.
+    """``fn`` against ``ref`` on the same step count, timed alternately; best of ``2 repeats``.
 
-    Alternating the two cancels the drift of a shared machine that separate timings a few
-    seconds apart pick up (a few percent is what is measured here). Returns
+    Alternating the two (in ABBA order) cancels the drift of a shared machine that separate
+    timings a few seconds apart pick up, and the penalty of going first in a pair (18 % at
+    10^4 particles on 1 thread when ``fn`` always went first). Returns
     ``(steps, best fn wall, other_cpu, best ref wall)``.
     """
     steps, _, _ = _timed(ref, min_wall)
@@ -125,13 +126,15 @@ def _paired(fn, ref, min_wall: float, repeats: int = 5) -> tuple[int, float, flo
     best, best_ref = math.inf, math.inf
     b0, m0 = _busy_seconds()
     w0 = time.perf_counter()
-    for _ in range(repeats):
+    for k in range(2 * repeats):  # ABBA order: neither pays for going first
+        first, second = (fn, ref) if k % 2 == 0 else (ref, fn)
         t0 = time.perf_counter()
-        fn(steps)
+        first(steps)
         t1 = time.perf_counter()
-        ref(steps)
+        second(steps)
         t2 = time.perf_counter()
-        best, best_ref = min(best, t1 - t0), min(best_ref, t2 - t1)
+        a, b = (t1 - t0, t2 - t1) if k % 2 == 0 else (t2 - t1, t1 - t0)
+        best, best_ref = min(best, a), min(best_ref, b)
     b1, m1 = _busy_seconds()
     wall = time.perf_counter() - w0
     other = ((b1 - b0) - (m1 - m0)) / wall if wall > 0 else float("nan")
