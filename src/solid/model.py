@@ -1017,19 +1017,22 @@ class LatticeModel:
 
     def _stretch_hint(self) -> str:
         """A clause naming large bond stretches (above 10 %) as a likely cause, else ''."""
-        b, p = self.bonds, self.particles
+        b = self.bonds
         if not b.n:
             return ""
-        force = np.where(np.isfinite(b.force), b.force, 0.0)
-        kn = self.classes.kn[b.bond_class]
-        strain = np.hypot(force[:, 0], force[:, 1]) / (kn * (p.radius[b.i] + p.radius[b.j]))
-        worst = float(strain.max())
+        worst = float(self._bond_strain(np.where(np.isfinite(b.force), b.force, 0.0)).max())
         if not worst > 0.1:
             return ""
         return (
             f"; bonds are stretched up to a strain of {worst:.3g}: at large stretches the "
             f"rate-form law and its geometric stiffness may leave the step unstable"
         )
+
+    def _bond_strain(self, force: np.ndarray) -> np.ndarray:
+        """Per-bond strain ``|F| / (Kn (r_i + r_j))`` [-] of the bond forces ``force`` (nb, 2)."""
+        b, p = self.bonds, self.particles
+        kn = self.classes.kn[b.bond_class]
+        return np.hypot(force[:, 0], force[:, 1]) / (kn * (p.radius[b.i] + p.radius[b.j]))
 
     def _check_break_rate(self) -> None:
         """Refuse more than ``BREAK_RATE_FRACTION`` of the intact bonds yielding in one step."""
@@ -1102,9 +1105,7 @@ class LatticeModel:
         bound = np.sqrt(2.0) * max(b.force.max(), -b.force.min()) / self._bond_scale
         if bound <= self._geometric_strain:
             return
-        kn = self.classes.kn[b.bond_class]
-        strain = np.hypot(b.force[:, 0], b.force[:, 1]) / (kn * (p.radius[b.i] + p.radius[b.j]))
-        worst = float(strain.max())
+        worst = float(self._bond_strain(b.force).max())
         if worst <= self._geometric_strain:
             return
         self._geometric_strain = 1.1 * worst
@@ -1337,11 +1338,21 @@ def _checked_damping(value) -> float:
     return float(value)
 
 
+def _is_whole(value) -> bool:
+    """An integer, or a finite float with no fraction (bool and strings are not)."""
+    if isinstance(value, bool | np.bool_):
+        return False
+    if isinstance(value, int | np.integer):
+        return True
+    return (
+        isinstance(value, float | np.floating)
+        and bool(np.isfinite(value))
+        and (float(value).is_integer())
+    )
+
+
 def _checked_interval(value) -> int:
-    whole = isinstance(value, int | np.integer) and not isinstance(value, bool | np.bool_)
-    if not whole and isinstance(value, float | np.floating) and np.isfinite(value):
-        whole = float(value).is_integer()
-    if not whole or int(value) < 1:
+    if not _is_whole(value) or int(value) < 1:
         raise ValueError(f"check_interval must be an integer >= 1, got {value!r}")
     return int(value)
 
@@ -1365,10 +1376,7 @@ def _check_finite_rows(name: str, arr: np.ndarray) -> None:
 
 def _checked_step_count(value) -> int:
     """``n_steps`` as an int: a whole, finite number >= 0 (bool and strings refused)."""
-    ok = isinstance(value, int | np.integer) and not isinstance(value, bool | np.bool_)
-    if not ok and isinstance(value, float | np.floating) and np.isfinite(value):
-        ok = float(value).is_integer()
-    if not ok or value < 0:
+    if not _is_whole(value) or value < 0:
         raise ValueError(f"n_steps must be a whole number >= 0, got {value!r}")
     return int(value)
 
