@@ -324,11 +324,14 @@ def test_pressure_force_kernel_matches_the_numpy_reference(parallel, seed):
     p = rng.normal(size=mesh.n_nodes) * 1e6
     pb = rng.normal(size=mesh.boundary_face_nodes.size) * 1e6
     out = np.empty((mesh.n_nodes, 2))
-    _kernels.pressure_forces(
-        mesh.points, mesh.triangles, mesh.node_triangle_indptr, mesh.node_triangle_indices,
-        mesh.node_triangle_slots, p, mesh.boundary_face_nodes, mesh.boundary_face_lengths,
-        mesh.boundary_face_normals, pb, T, out, parallel,
-    )  # fmt: skip
+    bf = (mesh.boundary_face_nodes, mesh.boundary_face_lengths, mesh.boundary_face_normals, pb)
+    if parallel:
+        _kernels.pressure_forces_parallel(
+            mesh.points, mesh.triangles, mesh.node_triangle_indptr, mesh.node_triangle_indices,
+            mesh.node_triangle_slots, p, *bf, T, out,
+        )  # fmt: skip
+    else:
+        _kernels.pressure_forces_serial(mesh.points, mesh.triangles, p, *bf, T, out)
     ref = _reference_pressure_forces(mesh, p, pb, T)
     assert np.allclose(out, ref, rtol=0, atol=1e-12 * np.abs(ref).max())
 

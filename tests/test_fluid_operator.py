@@ -218,3 +218,38 @@ def test_permuting_nodes_permutes_the_result(seed, perm_seed):
     q1 = flow_operator(m1, side_mobility=1.0).outflow(p)
     q2 = flow_operator(m2, side_mobility=1.0).outflow(p[perm])
     np.testing.assert_allclose(q2, q1[perm], rtol=0, atol=1e-12 * np.abs(q1).max())
+
+
+@settings(max_examples=10, deadline=None)
+@given(seed=st.integers(0, 10_000))
+def test_conductance_kernels_give_the_numpy_rule_bitwise_on_one_and_many_threads(seed):
+    """Serial scatter and parallel per-side gather give numpy's side sums, the same floats.
+
+    The obtuse rule and ``np.bincount`` over the flattened triangle sides are the reference.
+    """
+    from particle_lattice.fluid import _kernels
+    from particle_lattice.fluid.operator import _neighbour_csr
+
+    mesh = _mesh(seed, 60)
+    rng = np.random.default_rng(seed)
+    k = 10 ** rng.uniform(-3, 3, (mesh.n_triangles, 3))
+    w = stiffness_weights(mesh)
+    assert np.any(w < 0)  # random points: obtuse angles present
+    k_used = np.where(w < 0, k.min(axis=1)[:, None], k)
+    ref = 0.3 * np.bincount(
+        mesh.triangle_sides.ravel(), weights=(w * k_used).ravel(), minlength=mesh.n_sides
+    )
+    _, _, entry_sides = _neighbour_csr(mesh)
+    for kernel, extra in (
+        (_kernels.conductances_serial, ()),
+        (_kernels.conductances_parallel, (mesh.side_triangles,)),
+    ):
+        side, cond = np.empty(mesh.n_sides), np.empty(entry_sides.size)
+        kernel(
+            mesh.points, mesh.triangles, mesh.triangle_areas, k, *extra, mesh.triangle_sides,
+            entry_sides, 0.3, side, cond,
+        )  # fmt: skip
+        np.testing.assert_array_equal(side, ref)
+        np.testing.assert_array_equal(cond, ref[entry_sides])
+    op = flow_operator(mesh, triangle_mobility=k)
+    np.testing.assert_array_equal(op.triangle_mobility, k_used)

@@ -316,3 +316,29 @@ def test_float_and_boolean_node_indices_are_refused_not_truncated():
         TriangleMesh.from_triangles(pk.position, [[0, 1, 5.5]])
     with pytest.raises(ValueError, match="booleans"):
         TriangleMesh.from_triangles(pk.position, [[True, False, True]])
+
+
+def test_area_kernels_agree_bitwise_on_one_and_many_threads():
+    """Triangle and nodal areas: the serial pass and the blocked parallel one, the same floats.
+
+    Nodal areas sum each node's triangles in ascending order, as a scatter would.
+    """
+    from particle_lattice.geometry import mesh as mesh_module
+
+    mesh = delaunay_mesh(_random_points(5, 3000), max_side_factor=3.0)
+    args = (mesh.points, mesh.triangles, mesh.node_triangle_indptr, mesh.node_triangle_indices)
+    out = []
+    for kernel in (mesh_module._areas_serial, mesh_module._areas_parallel):
+        area, third, nodal = (
+            np.empty(mesh.n_triangles),
+            np.empty(mesh.n_triangles),
+            np.empty(mesh.n_nodes),
+        )
+        assert kernel(*args, area, third, nodal) == 0
+        out.append((area, nodal))
+    np.testing.assert_array_equal(out[0][0], out[1][0])
+    np.testing.assert_array_equal(out[0][1], out[1][1])
+    scatter = np.bincount(
+        mesh.triangles.ravel(), weights=np.repeat(out[0][0] / 3.0, 3), minlength=mesh.n_nodes
+    )
+    np.testing.assert_array_equal(out[0][1], scatter)

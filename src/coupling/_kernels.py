@@ -30,57 +30,69 @@ def _gather_rows(lo, hi, points, tri, indptr, indices, slots, pbar, t, out):
         out[a, 1] = 0.5 * t * fy
 
 
+@njit(cache=True)
+def _boundary_face_forces(bf_nodes, bf_lengths, bf_normals, bf_pressure, t, out):
+    """``out[a] -= t p_bf L_bf n_bf`` over the boundary faces (few: serial, fixed order)."""
+    for f in range(bf_nodes.shape[0]):
+        a = bf_nodes[f]
+        s = t * bf_pressure[f] * bf_lengths[f]
+        out[a, 0] -= s * bf_normals[f, 0]
+        out[a, 1] -= s * bf_normals[f, 1]
+
+
+@njit(cache=True)
+def pressure_forces_serial(
+    points, tri, pressure, bf_nodes, bf_lengths, bf_normals, bf_pressure, t, out
+):  # fmt: skip
+    """`pressure_forces_parallel` on one thread: one scatter over the triangles in order."""
+    for a in range(points.shape[0]):
+        out[a, 0] = 0.0
+        out[a, 1] = 0.0
+    h = 0.5 * t
+    for tt in range(tri.shape[0]):
+        i0 = tri[tt, 0]
+        i1 = tri[tt, 1]
+        i2 = tri[tt, 2]
+        w = h * (pressure[i0] + pressure[i1] + pressure[i2]) / 3.0
+        x0 = points[i0, 0]
+        y0 = points[i0, 1]
+        x1 = points[i1, 0]
+        y1 = points[i1, 1]
+        x2 = points[i2, 0]
+        y2 = points[i2, 1]
+        out[i0, 0] += w * (y1 - y2)
+        out[i0, 1] += w * (x2 - x1)
+        out[i1, 0] += w * (y2 - y0)
+        out[i1, 1] += w * (x0 - x2)
+        out[i2, 0] += w * (y0 - y1)
+        out[i2, 1] += w * (x1 - x0)
+    _boundary_face_forces(bf_nodes, bf_lengths, bf_normals, bf_pressure, t, out)
+
+
 @njit(cache=True, parallel=True)
-def pressure_forces(
+def pressure_forces_parallel(
     points, tri, indptr, indices, slots, pressure, bf_nodes, bf_lengths, bf_normals, bf_pressure,
-    t, out, parallel,
+    t, out,
 ):  # fmt: skip
     """``F_a = t sum_{T ni a} pbar_T dA_T/dx_a - t sum_{bf of a} p_bf L_bf n_bf`` into ``out``.
 
     ``indptr, indices, slots``: the mesh's node-to-triangle CSR and local vertex slots;
     ``dA_T/dx_a = ((y_j - y_k), (x_k - x_j)) / 2`` for the counter-clockwise ``(a, j, k)``.
-    Serial: one pass over triangles scattering to their vertices (in triangle order); parallel:
-    a gather per node over its triangles in CSR order. Both orders are fixed.
+    A gather per node over its triangles in CSR order; `pressure_forces_serial` scatters in
+    triangle order instead (both orders fixed: results do not depend on the thread count).
     """
     n = points.shape[0]
     nt = tri.shape[0]
-    if parallel:
-        pbar = np.empty(nt)
-        for tt in prange(nt):
-            pbar[tt] = (pressure[tri[tt, 0]] + pressure[tri[tt, 1]] + pressure[tri[tt, 2]]) / 3.0
-        nblocks = (n + 1023) // 1024
-        for blk in prange(nblocks):
-            _gather_rows(
-                blk * 1024, min(n, (blk + 1) * 1024), points, tri, indptr, indices, slots,
-                pbar, t, out,
-            )  # fmt: skip
-    else:
-        for a in range(n):
-            out[a, 0] = 0.0
-            out[a, 1] = 0.0
-        h = 0.5 * t
-        for tt in range(nt):
-            i0 = tri[tt, 0]
-            i1 = tri[tt, 1]
-            i2 = tri[tt, 2]
-            w = h * (pressure[i0] + pressure[i1] + pressure[i2]) / 3.0
-            x0 = points[i0, 0]
-            y0 = points[i0, 1]
-            x1 = points[i1, 0]
-            y1 = points[i1, 1]
-            x2 = points[i2, 0]
-            y2 = points[i2, 1]
-            out[i0, 0] += w * (y1 - y2)
-            out[i0, 1] += w * (x2 - x1)
-            out[i1, 0] += w * (y2 - y0)
-            out[i1, 1] += w * (x0 - x2)
-            out[i2, 0] += w * (y0 - y1)
-            out[i2, 1] += w * (x1 - x0)
-    for f in range(bf_nodes.shape[0]):  # boundary faces: few, serial, fixed order
-        a = bf_nodes[f]
-        s = t * bf_pressure[f] * bf_lengths[f]
-        out[a, 0] -= s * bf_normals[f, 0]
-        out[a, 1] -= s * bf_normals[f, 1]
+    pbar = np.empty(nt)
+    for tt in prange(nt):
+        pbar[tt] = (pressure[tri[tt, 0]] + pressure[tri[tt, 1]] + pressure[tri[tt, 2]]) / 3.0
+    nblocks = (n + 1023) // 1024
+    for blk in prange(nblocks):
+        _gather_rows(
+            blk * 1024, min(n, (blk + 1) * 1024), points, tri, indptr, indices, slots,
+            pbar, t, out,
+        )  # fmt: skip
+    _boundary_face_forces(bf_nodes, bf_lengths, bf_normals, bf_pressure, t, out)
 
 
 @njit(cache=True)
@@ -128,3 +140,65 @@ def normal_shear(position, bond_i, bond_j, force, normal, shear):
         ny = dy * inv
         normal[b] = force[b, 0] * nx + force[b, 1] * ny
         shear[b] = -force[b, 0] * ny + force[b, 1] * nx
+
+
+@njit(cache=True)
+def max_squared_distance(x, ref):
+    """``max_a |x_a - ref_a|^2`` over the rows of two (n, 2) arrays [m^2]; 0 when empty."""
+    m = 0.0
+    for a in range(x.shape[0]):
+        dx = x[a, 0] - ref[a, 0]
+        dy = x[a, 1] - ref[a, 1]
+        d2 = dx * dx + dy * dy
+        if d2 > m:
+            m = d2
+    return m
+
+
+@njit(cache=True)
+def work_and_advance(force, x, x_prev):
+    """``sum_a F_a . (x_a - x_prev_a)`` [J], then ``x_prev[:] = x`` (one pass, no temporaries)."""
+    w = 0.0
+    for a in range(x.shape[0]):
+        w += force[a, 0] * (x[a, 0] - x_prev[a, 0]) + force[a, 1] * (x[a, 1] - x_prev[a, 1])
+        x_prev[a, 0] = x[a, 0]
+        x_prev[a, 1] = x[a, 1]
+    return w
+
+
+@njit(cache=True)
+def pressure_volume_work(p_before, p_after, volume, volume_before):
+    """``sum_a (p_before_a + p_after_a) / 2 (V_a - V_before_a)`` [J] (trapezoidal p dV)."""
+    w = 0.0
+    for a in range(volume.shape[0]):
+        w += 0.5 * (p_before[a] + p_after[a]) * (volume[a] - volume_before[a])
+    return w
+
+
+@njit(cache=True)
+def undrained_matvec(tri, gs, sw, x, y, out):
+    """``out = S G M^-1/2 (G M^-1/2)^T S x`` with ``S = diag(sw)``, matrix-free [1/s^2].
+
+    ``gs[T, v, d] = (t / 3) dA_T/dx_vd / sqrt(m_v)`` (n_triangles, 3, 2), so the cell-volume
+    gradient is ``G[a, (v, d)] = sum_{T ni a, v} gs[T, v, d]``; ``y`` (2 n,) is scratch. Two
+    passes over the triangles: ``y = G^T (S x)``, then ``out = S G y``.
+    """
+    y[:] = 0.0
+    for t in range(tri.shape[0]):
+        i0, i1, i2 = tri[t, 0], tri[t, 1], tri[t, 2]
+        s = sw[i0] * x[i0] + sw[i1] * x[i1] + sw[i2] * x[i2]
+        for v in range(3):
+            node = tri[t, v]
+            y[2 * node] += gs[t, v, 0] * s
+            y[2 * node + 1] += gs[t, v, 1] * s
+    out[:] = 0.0
+    for t in range(tri.shape[0]):
+        q = 0.0
+        for v in range(3):
+            node = tri[t, v]
+            q += gs[t, v, 0] * y[2 * node] + gs[t, v, 1] * y[2 * node + 1]
+        out[tri[t, 0]] += q
+        out[tri[t, 1]] += q
+        out[tri[t, 2]] += q
+    for a in range(out.shape[0]):
+        out[a] *= sw[a]

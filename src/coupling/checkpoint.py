@@ -136,9 +136,10 @@ def _is_state_object(v) -> bool:
     )
 
 
-# classes that hold only caches of values derived from the state (rebuilt on demand; the
-# run drops them at every checkpoint, see `drop_caches`)
-_CACHES = ("Solver",)
+# classes that hold only caches of values derived from the state, rebuilt on demand: the
+# fluid's solver (the run drops it at every checkpoint, see `drop_caches`) and the bond part
+# of the solid's stable step (a restarted model computes it at construction, as the first run)
+_CACHES = ("Solver", "GershgorinCache")
 
 
 def _capture_value(v, key: str, out: dict):

@@ -36,6 +36,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import numba
 import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
@@ -351,12 +352,16 @@ def pressure_forces(
     if form not in ("full", "seed"):
         raise ValueError(f"form must be 'full' or 'seed', got {form!r}")
     force = np.empty((mesh.n_nodes, 2))
-    _kernels.pressure_forces(
-        mesh.points, mesh.triangles, mesh.node_triangle_indptr, mesh.node_triangle_indices,
-        mesh.node_triangle_slots, p, mesh.boundary_face_nodes, mesh.boundary_face_lengths,
-        mesh.boundary_face_normals, pb, float(thickness), force,
-        mesh.n_nodes >= _kernels.PARALLEL_MIN_NODES,
-    )  # fmt: skip
+    bf = (mesh.boundary_face_nodes, mesh.boundary_face_lengths, mesh.boundary_face_normals, pb)
+    if mesh.n_nodes >= _kernels.PARALLEL_MIN_NODES and numba.get_num_threads() > 1:
+        _kernels.pressure_forces_parallel(
+            mesh.points, mesh.triangles, mesh.node_triangle_indptr, mesh.node_triangle_indices,
+            mesh.node_triangle_slots, p, *bf, float(thickness), force,
+        )  # fmt: skip
+    else:
+        _kernels.pressure_forces_serial(
+            mesh.points, mesh.triangles, p, *bf, float(thickness), force
+        )
     if form == "seed":
         if porosity_nodes is None:
             raise ValueError("form='seed' needs porosity_nodes")
@@ -460,7 +465,11 @@ def undrained_eigenpair(
     rows (about 5x on lattices); the caller adds it to the solid's bound (Weyl's inequality).
     The geometric term of a pre-stressed fluid is not included (`undrained_stiffness` has it).
 
-    ``start`` (shape ``(2 n_nodes,)``, optional) starts the Lanczos iteration, e.g. from the
+    The nonzero spectrum is that of the node-space matrix ``S G M^-1 G^T S`` (``S`` =
+    ``diag(sqrt(B / V))``), half the size, applied matrix-free (two passes over the triangles
+    per product, `coupling._kernels.undrained_matvec`).
+
+    ``start`` (shape ``(n_nodes,)``, optional) starts the Lanczos iteration, e.g. from the
     vector of the previous call on a remeshed or moved mesh: it changes the iteration count,
     not the bound. Returns ``(bound, vector)``; the vector is None for meshes of at most 100
     nodes (solved densely).
@@ -471,26 +480,40 @@ def undrained_eigenpair(
     inside = mesh.node_in_mesh
     if np.any(vp[inside] <= 0) or np.any(m <= 0) or np.any(b < 0):
         raise ValueError("pore_volume and mass must be > 0 and bulk_modulus >= 0")
-    w = np.where(inside, b / np.where(inside, vp, 1.0), 0.0)
-    g = volume_gradient_matrix(mesh, thickness) @ sp.diags(1.0 / np.sqrt(np.repeat(m, 2)))
-    a = (g.T @ sp.diags(w) @ g).tocsr()
-    if a.shape[0] <= 200:
-        return float(np.linalg.eigvalsh(a.toarray()).max()), None
+    n = mesh.n_nodes
+    sw = np.sqrt(np.where(inside, b / np.where(inside, vp, 1.0), 0.0))
+    if n <= 100:
+        g = volume_gradient_matrix(mesh, thickness) @ sp.diags(1.0 / np.sqrt(np.repeat(m, 2)))
+        a = (sp.diags(sw) @ g @ g.T @ sp.diags(sw)).toarray()
+        return float(np.linalg.eigvalsh(a).max()), None
+    _check_positive("thickness", thickness, "[m]")
+    tri = mesh.triangles
+    gs = area_gradients(mesh) * (float(thickness) / 3.0 / np.sqrt(m[tri]))[:, :, None]
+    gs = np.ascontiguousarray(gs)
+    scratch = np.empty(2 * n)
+
+    def apply(x):
+        out = np.empty(n)
+        _kernels.undrained_matvec(tri, gs, sw, np.ascontiguousarray(x, dtype=np.float64).ravel(),
+                                  scratch, out)  # fmt: skip
+        return out
+
+    op = spla.LinearOperator((n, n), matvec=apply, dtype=np.float64)
     v0 = None
     if start is not None:
         v0 = np.asarray(start, dtype=np.float64)
-        if v0.shape != (a.shape[0],) or not np.all(np.isfinite(v0)) or not np.any(v0):
+        if v0.shape != (n,) or not np.all(np.isfinite(v0)) or not np.any(v0):
             v0 = None  # not a usable start (another mesh size): a random one
-    theta, vec = spla.eigsh(a, k=1, which="LA", tol=1e-6, v0=v0)
+    theta, vec = spla.eigsh(op, k=1, which="LA", tol=1e-6, v0=v0)
     v = vec[:, 0]
-    return float(theta[0] + np.linalg.norm(a @ v - theta[0] * v)), v
+    return float(theta[0] + np.linalg.norm(apply(v) - theta[0] * v)), v
 
 
 def _nodal(mesh: TriangleMesh, values, name: str) -> np.ndarray:
     v = np.asarray(values, dtype=np.float64)
     if v.shape != (mesh.n_nodes,):
         raise ValueError(f"{name} must have shape ({mesh.n_nodes},), got {v.shape}")
-    if not np.all(np.isfinite(v[mesh.node_in_mesh])):
+    if not np.isfinite(v).all() and not np.isfinite(v[mesh.node_in_mesh]).all():
         raise ValueError(f"{name} must be finite on mesh nodes")
     return v
 

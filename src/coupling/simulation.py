@@ -28,6 +28,7 @@ import numpy as np
 from particle_lattice import fluid as fl
 from particle_lattice import geometry, solid
 
+from . import _kernels
 from . import exchange as ex
 from .triggers import NEVER, TIME_TOLERANCE, Every, Trigger
 
@@ -469,8 +470,7 @@ class _FluidLink:
         """
         t0 = time.perf_counter()
         x = model.particles.position
-        self.work_on_solid += float(np.sum(self.force * (x - self._x_prev)))
-        self._x_prev = x.copy()
+        self.work_on_solid += _kernels.work_and_advance(self.force, x, self._x_prev)
         if self._must_remesh(x):
             t_r = time.perf_counter()
             self._remesh(model)
@@ -479,7 +479,7 @@ class _FluidLink:
         p_before = self.flow.pressure.copy()
         self.flow.move(self.mesh, pore_volume=vp, permeability=self._moving_permeability(model))
         p_after = self.flow.pressure
-        self.work_pdv += float(np.sum(0.5 * (p_before + p_after) * (vp - self._vp_prev)))
+        self.work_pdv += _kernels.pressure_volume_work(p_before, p_after, vp, self._vp_prev)
         self._vp_prev = vp
         t1 = time.perf_counter()
         self.flow.advance(n_steps * model.time_step)
@@ -590,13 +590,13 @@ class _FluidLink:
         pol = self.spec.remesh
         if x.size == 0:
             return False
-        disp2 = np.max(np.sum((x - self.reference) ** 2, axis=1))
+        disp2 = _kernels.max_squared_distance(x, self.reference)
         if disp2 > (pol.max_displacement * self.r_min) ** 2:
             return True
         # angles change only as particles move relative to each other: look again after a
         # motion of ANGLE_CHECK_MOTION smallest radii since the last look
         if pol.min_angle > 0:
-            moved2 = np.max(np.sum((x - self._angle_reference) ** 2, axis=1))
+            moved2 = _kernels.max_squared_distance(x, self._angle_reference)
             if moved2 > (ANGLE_CHECK_MOTION * self.r_min) ** 2:
                 self._angle_reference = x.copy()
                 if np.degrees(moved.triangle_angles.min()) < pol.min_angle:

@@ -410,3 +410,107 @@ def neighbour_csr(n, sides, indptr, nbr, entry_sides):
         nbr[fill[i]] = sides[s, 1]
         entry_sides[fill[i]] = s
         fill[i] += 1
+
+
+@njit(cache=True)
+def _triangle_conductances(t, pts, tri, area, mobility):
+    """``w_k K_k`` of the three local sides of triangle ``t`` [m^2/(Pa s)] (see `conductances`).
+
+    ``w_k`` as in `stiffness_weights` (the same arithmetic); a side with ``w_k < 0`` (opposite
+    an obtuse angle) uses the triangle's smallest mobility.
+    """
+    v0, v1, v2 = tri[t, 0], tri[t, 1], tri[t, 2]
+    n0x, n0y = pts[v2, 1] - pts[v1, 1], -(pts[v2, 0] - pts[v1, 0])
+    n1x, n1y = pts[v0, 1] - pts[v2, 1], -(pts[v0, 0] - pts[v2, 0])
+    n2x, n2y = pts[v1, 1] - pts[v0, 1], -(pts[v1, 0] - pts[v0, 0])
+    four_area = 4.0 * area[t]
+    w0 = -(n1x * n2x + n1y * n2y) / four_area
+    w1 = -(n2x * n0x + n2y * n0y) / four_area
+    w2 = -(n0x * n1x + n0y * n1y) / four_area
+    k0, k1, k2 = mobility[t, 0], mobility[t, 1], mobility[t, 2]
+    if w0 < 0.0 or w1 < 0.0 or w2 < 0.0:
+        kmin = min(k0, min(k1, k2))
+        if w0 < 0.0:
+            k0 = kmin
+        if w1 < 0.0:
+            k1 = kmin
+        if w2 < 0.0:
+            k2 = kmin
+    return w0 * k0, w1 * k1, w2 * k2
+
+
+@njit(cache=True)
+def conductances_serial(pts, tri, area, mobility, triangle_sides, entry_sides, thickness,
+                        side_cond, cond):  # fmt: skip
+    """See `conductances_parallel`: the same floats, by a scatter in triangle order."""
+    side_cond[:] = 0.0
+    for t in range(tri.shape[0]):
+        c0, c1, c2 = _triangle_conductances(t, pts, tri, area, mobility)
+        side_cond[triangle_sides[t, 0]] += c0
+        side_cond[triangle_sides[t, 1]] += c1
+        side_cond[triangle_sides[t, 2]] += c2
+    for s in range(side_cond.shape[0]):
+        side_cond[s] *= thickness
+    for e in range(cond.shape[0]):
+        cond[e] = side_cond[entry_sides[e]]
+
+
+@njit(cache=True)
+def _side_rows(lo, hi, pts, tri, area, mobility, side_triangles, triangle_sides, thickness,
+               side_cond):  # fmt: skip
+    """Sides ``lo:hi``: ``t * (0 + c_lo + c_hi)`` over their triangles in ascending order."""
+    for s in range(lo, hi):
+        ta = side_triangles[s, 0]
+        tb = side_triangles[s, 1]
+        acc = 0.0
+        for h in range(2):
+            t = min(ta, tb) if h == 0 else max(ta, tb)
+            if t >= 0:
+                c0, c1, c2 = _triangle_conductances(t, pts, tri, area, mobility)
+                if triangle_sides[t, 0] == s:
+                    acc += c0
+                elif triangle_sides[t, 1] == s:
+                    acc += c1
+                else:
+                    acc += c2
+        side_cond[s] = thickness * acc
+
+
+@njit(cache=True, parallel=True)
+def conductances_parallel(pts, tri, area, mobility, side_triangles, triangle_sides, entry_sides,
+                          thickness, side_cond, cond):  # fmt: skip
+    """Side conductances ``C_s = t sum_T w_Tk K_Tk`` [m^3/(Pa s)] and their CSR entries.
+
+    ``mobility`` (n_triangles, 3) is ``k / mu`` per local side; ``side_cond`` (n_sides,)
+    sums the side's (one or two) triangles in ascending order, which is the order of a
+    scatter over the triangles (`conductances_serial`) and of ``np.bincount`` over the
+    flattened ``triangle_sides``: the same floats on any thread count. ``cond`` (2 n_sides,)
+    is ``side_cond[entry_sides]``. Each side recomputes its triangles' weights (a gather: no
+    two threads write the same side).
+    """
+    ns = side_cond.shape[0]
+    b = 2048
+    for blk in prange((ns + b - 1) // b):
+        _side_rows(
+            blk * b, min(ns, (blk + 1) * b), pts, tri, area, mobility, side_triangles,
+            triangle_sides, thickness, side_cond,
+        )  # fmt: skip
+    for e in prange(cond.shape[0]):
+        cond[e] = side_cond[entry_sides[e]]
+
+
+@njit(cache=True)
+def undrained_liquid(p, volume, new_volume, free, bulk, pref, out):
+    """Liquid pressure after the pore volume of the ``free`` nodes changes at fixed mass [Pa].
+
+    ``out = p`` except on ``free``: with ``e = (p - p_ref) / B = r - 1``, the new relative
+    density ``r' = r V / V'`` gives ``e' = (V - V') / V' + (V / V') e`` (the arithmetic of the
+    vectorised form, so the same floats).
+    """
+    out[:] = p
+    for q in range(free.shape[0]):
+        a = free[q]
+        excess = (p[a] - pref) / bulk
+        out[a] = pref + bulk * (
+            (volume[a] - new_volume[a]) / new_volume[a] + volume[a] / new_volume[a] * excess
+        )

@@ -23,6 +23,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import numba
 import numpy as np
 import scipy.sparse as sp
 
@@ -80,9 +81,8 @@ class FlowOperator:
     mesh : TriangleMesh
     thickness : float
         Out-of-plane thickness ``t`` [m].
-    triangle_mobility : ndarray, shape (n_triangles, 3)
-        Mobility ``K = k / mu`` [m^2/(Pa s)] used by local side ``k`` of each triangle (a side
-        opposite an obtuse angle takes the triangle's smallest).
+    mobility : ndarray, shape (n_triangles, 3)
+        Mobility ``K = k / mu`` [m^2/(Pa s)] of local side ``k`` of each triangle, as given.
     side_conductance : ndarray, shape (n_sides,)
         ``C_s = t sum_T w_Tk K_Tk`` over the (one or two) triangles of side ``s`` [m^3/(Pa s)];
         the flow from ``sides[s, 0]`` to ``sides[s, 1]`` is ``C_s (p_i - p_j)``.
@@ -98,7 +98,7 @@ class FlowOperator:
 
     mesh: TriangleMesh
     thickness: float
-    triangle_mobility: np.ndarray
+    mobility: np.ndarray
     side_conductance: np.ndarray
     indptr: np.ndarray
     neighbours: np.ndarray
@@ -109,6 +109,15 @@ class FlowOperator:
     def n_nodes(self) -> int:
         """Number of nodes."""
         return self.mesh.n_nodes
+
+    @property
+    def triangle_mobility(self) -> np.ndarray:
+        """Mobility each local side uses [m^2/(Pa s)], (n_triangles, 3).
+
+        ``mobility``, except that a side opposite an obtuse angle takes its triangle's smallest.
+        """
+        obtuse = stiffness_weights(self.mesh) < 0
+        return np.where(obtuse, self.mobility.min(axis=1)[:, None], self.mobility)
 
     def outflow(self, pressure, out: np.ndarray | None = None) -> np.ndarray:
         """Net volumetric outflow ``Q = K p`` of every node [m^3/s] (positive: fluid leaves).
@@ -195,37 +204,42 @@ def flow_operator(
                 f"triangle_mobility must have shape ({nt},) or ({nt}, 3), got {k_tri.shape}"
             )
         _check_mobility("triangle_mobility", k_tri)
-    return _operator_from(
-        mesh, k_tri, float(thickness), stiffness_weights(mesh), _neighbour_csr(mesh)
-    )
+    return _operator_from(mesh, k_tri, float(thickness), _neighbour_csr(mesh))
 
 
-def _operator_from(mesh, k_tri, thickness, weights, csr) -> FlowOperator:
-    """`FlowOperator` from a validated mobility per triangle side, the weights and the CSR.
+def _operator_from(mesh, mobility, thickness, csr) -> FlowOperator:
+    """`FlowOperator` from a validated mobility per triangle side and the mesh's CSR.
 
-    ``weights`` is `stiffness_weights` of ``mesh`` and ``csr`` its `_neighbour_csr` (both may be
-    kept while the geometry, respectively the topology, is unchanged).
+    One pass over the triangles (`fluid._kernels.conductances_serial`, or a gather per side on
+    several threads from `PARALLEL_MIN_NODES` nodes); ``csr`` is the mesh's `_neighbour_csr`
+    (kept while the topology is unchanged).
     """
     # A side opposite an obtuse angle has a negative weight; in that triangle it uses the
     # smallest mobility of the triangle's sides, so every triangle's contribution stays
     # positive semi-definite (exactly P1 when the mobility is constant in the triangle).
-    obtuse = weights < 0
-    if np.any(obtuse):
-        k_tri = np.where(obtuse, k_tri.min(axis=1)[:, None], k_tri)
-    k_tri = np.ascontiguousarray(k_tri)
-    side_cond = float(thickness) * np.bincount(
-        mesh.triangle_sides.ravel(), weights=(weights * k_tri).ravel(), minlength=mesh.n_sides
-    )
     indptr, nbr, entry_sides = csr
+    mobility = np.ascontiguousarray(mobility, dtype=np.float64)
+    side_cond = np.empty(mesh.n_sides)
+    cond = np.empty(entry_sides.shape[0])
+    if mesh.n_nodes >= _kernels.PARALLEL_MIN_NODES and numba.get_num_threads() > 1:
+        _kernels.conductances_parallel(
+            mesh.points, mesh.triangles, mesh.triangle_areas, mobility, mesh.side_triangles,
+            mesh.triangle_sides, entry_sides, float(thickness), side_cond, cond,
+        )  # fmt: skip
+    else:
+        _kernels.conductances_serial(
+            mesh.points, mesh.triangles, mesh.triangle_areas, mobility, mesh.triangle_sides,
+            entry_sides, float(thickness), side_cond, cond,
+        )  # fmt: skip
     return FlowOperator(
         mesh=mesh,
         thickness=float(thickness),
-        triangle_mobility=k_tri,
+        mobility=mobility,
         side_conductance=side_cond,
         indptr=indptr,
         neighbours=nbr,
         entry_sides=entry_sides,
-        conductance=np.ascontiguousarray(side_cond[entry_sides]),
+        conductance=cond,
     )
 
 

@@ -28,7 +28,7 @@ from particle_lattice.geometry.mesh import TriangleMesh
 
 from . import _kernels
 from .boundary import InflowBC, PressureBC
-from .operator import FlowOperator, _neighbour_csr, _operator_from, stiffness_weights
+from .operator import FlowOperator, _neighbour_csr, _operator_from
 from .storage import IdealGas, Liquid
 from .storage import pore_volume as lumped_pore_volume
 
@@ -153,10 +153,9 @@ class FlowState:
         self.eos = fluid._eos
         self.time = float(time)
         self.thickness = float(thickness)
-        self._weights = stiffness_weights(mesh)
         self._csr = _neighbour_csr(mesh)
-        self._k_tri = self._permeability_per_triangle_side(
-            mesh, permeability, triangle_permeability
+        self._set_k_tri(
+            self._permeability_per_triangle_side(mesh, permeability, triangle_permeability)
         )
         self.operator = self._operator()
         n = mesh.n_nodes
@@ -206,10 +205,13 @@ class FlowState:
         _check_permeability("triangle_permeability", k)
         return k
 
+    def _set_k_tri(self, k_tri) -> None:
+        """Keep the permeability per triangle side [m^2] and its mobility ``k / mu``."""
+        self._k_tri = k_tri
+        self._mobility = k_tri / self.fluid.viscosity
+
     def _operator(self) -> FlowOperator:
-        return _operator_from(
-            self.mesh, self._k_tri / self.fluid.viscosity, self.thickness, self._weights, self._csr
-        )
+        return _operator_from(self.mesh, self._mobility, self.thickness, self._csr)
 
     @property
     def triangle_permeability(self) -> np.ndarray:
@@ -220,8 +222,8 @@ class FlowState:
 
     def set_permeability(self, permeability=None, *, triangle_permeability=None) -> None:
         """Replace the permeability [m^2] (e.g. broken bonds): new conductances, same geometry."""
-        self._k_tri = self._permeability_per_triangle_side(
-            self.mesh, permeability, triangle_permeability
+        self._set_k_tri(
+            self._permeability_per_triangle_side(self.mesh, permeability, triangle_permeability)
         )
         self.operator = self._operator()
         self.versions["operator"] += 1
@@ -231,14 +233,11 @@ class FlowState:
         """Pressure after changing the pore volume to ``volume`` at fixed mass per free node."""
         kind, bulk, pref, _ = self.eos
         f = self.free
-        p = self.pressure.copy()
         if kind == _kernels.LIQUID:
-            excess = (p[f] - pref) / bulk  # r - 1
-            new_excess = (self.volume[f] - volume[f]) / volume[f] + self.volume[f] / volume[
-                f
-            ] * excess
-            p[f] = pref + bulk * new_excess
+            p = np.empty_like(self.pressure)
+            _kernels.undrained_liquid(self.pressure, self.volume, volume, f, bulk, pref, p)
         else:
+            p = self.pressure.copy()
             r = self.fluid.relative_density(p[f]) * self.volume[f] / volume[f]
             p[f] = self.fluid.pressure_at(r)
         return p
@@ -276,16 +275,14 @@ class FlowState:
             )
         vol = _check_volume(mesh, pore_volume)
         if permeability is None and triangle_permeability is None:
-            k_tri = self._k_tri
+            k_tri, mobility = self._k_tri, self._mobility
         else:
             k_tri = self._permeability_per_triangle_side(mesh, permeability, triangle_permeability)
-        weights = stiffness_weights(mesh)
-        operator = _operator_from(
-            mesh, k_tri / self.fluid.viscosity, self.thickness, weights, self._csr
-        )
+            mobility = k_tri / self.fluid.viscosity
+        operator = _operator_from(mesh, mobility, self.thickness, self._csr)
         p = self.undrained_pressure(vol)
         self.check_pressure_field(p, self.time, "move")
-        self.mesh, self._weights, self._k_tri, self.operator = mesh, weights, k_tri, operator
+        self.mesh, self._k_tri, self._mobility, self.operator = mesh, k_tri, mobility, operator
         self.pressure, self.volume = p, vol
         self.versions["operator"] += 1
         self.versions["volume"] += 1
@@ -360,16 +357,11 @@ class FlowState:
         self._check_field(p_new, roles, self.time, "remesh")
         rho = self.fluid.density
         stored_before = rho * sum(self.content())
-        weights = stiffness_weights(mesh)
-        operator = _operator_from(mesh, k_tri / self.fluid.viscosity, self.thickness, weights, csr)
+        mobility = k_tri / self.fluid.viscosity
+        operator = _operator_from(mesh, mobility, self.thickness, csr)
         # commit
-        self.mesh, self._weights, self._csr, self._k_tri, self.operator = (
-            mesh,
-            weights,
-            csr,
-            k_tri,
-            operator,
-        )
+        self.mesh, self._csr, self.operator = mesh, csr, operator
+        self._k_tri, self._mobility = k_tri, mobility
         self.pressure_bcs, self.inflow_bcs, self.roles = pbcs, ibcs, roles
         self.free = np.flatnonzero(roles == FREE)
         self.pressure, self.volume = p_new, vol

@@ -32,10 +32,11 @@ removal, non-finite positions, and non-integer node indices.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
+import numba
 import numpy as np
-from numba import njit
+from numba import njit, prange
 from scipy.spatial import Delaunay, QhullError, cKDTree
 
 from .packing import Packing
@@ -59,6 +60,10 @@ DUPLICATE_DISTANCE = 1e-9
 #: Points whose spread across their principal line is below this fraction of the spread along
 #: it are refused as collinear (no triangle has a meaningful area).
 COLLINEAR_RATIO = 1e-12
+
+#: `TriangleMesh.moved` runs its kernel on the numba threads from this many nodes up (below,
+#: one thread: a parallel region costs more than the whole pass).
+PARALLEL_MIN_NODES = 20_000
 
 
 def as_node_indices(name: str, values, n_nodes: int | None, shape_tail: tuple = ()) -> np.ndarray:
@@ -115,8 +120,11 @@ def as_node_indices(name: str, values, n_nodes: int | None, shape_tail: tuple = 
 class TriangleMesh:
     """Triangles of particle centres with their sides, nodal areas and dual-cell faces.
 
-    Build with `delaunay_mesh` (or `TriangleMesh.from_triangles` for a given connectivity);
-    every derived array is computed once at construction. All lengths [m], areas [m^2].
+    Build with `delaunay_mesh` (or `TriangleMesh.from_triangles` for a given connectivity).
+    Topology, areas and boundary faces are computed at construction; ``side_lengths`` and the
+    interior dual faces (``dual_face_normals``, ``dual_face_lengths``, ``dual_face_midpoints``)
+    and ``boundary_face_midpoints`` on first use (the coupling moves the mesh every step and
+    needs none of them there). All lengths [m], areas [m^2].
 
     Attributes
     ----------
@@ -184,20 +192,61 @@ class TriangleMesh:
     node_triangle_slots: np.ndarray
     triangle_areas: np.ndarray
     nodal_areas: np.ndarray
-    side_lengths: np.ndarray
     boundary_sides: np.ndarray
     boundary_nodes: np.ndarray
     dual_face_nodes: np.ndarray
-    dual_face_normals: np.ndarray
-    dual_face_lengths: np.ndarray
-    dual_face_midpoints: np.ndarray
     dual_face_sides: np.ndarray
     boundary_face_nodes: np.ndarray
     boundary_face_normals: np.ndarray
     boundary_face_lengths: np.ndarray
-    boundary_face_midpoints: np.ndarray
     boundary_face_sides: np.ndarray
     triangle_source: np.ndarray
+    _lazy: dict = field(default_factory=dict, repr=False, compare=False)
+
+    @property
+    def side_lengths(self) -> np.ndarray:
+        """Side lengths [m], shape (n_sides,) (computed on first use)."""
+        v = self._lazy.get("side_lengths")
+        if v is None:
+            v = np.empty(self.n_sides)
+            _side_lengths_kernel(self.points, self.sides, v)
+            self._lazy["side_lengths"] = v
+        return v
+
+    def _faces(self) -> dict:
+        if "dual_face_normals" not in self._lazy:
+            nt, nb = self.n_triangles, self.boundary_sides.shape[0]
+            arrays = {
+                "dual_face_normals": np.empty((3 * nt, 2)),
+                "dual_face_lengths": np.empty(3 * nt),
+                "dual_face_midpoints": np.empty((3 * nt, 2)),
+                "boundary_face_midpoints": np.empty((2 * nb, 2)),
+            }
+            _faces_kernel(
+                self.points, self.triangles, self.sides, self.boundary_sides, *arrays.values()
+            )
+            self._lazy.update(arrays)
+        return self._lazy
+
+    @property
+    def dual_face_normals(self) -> np.ndarray:
+        """Unit normal of each interior dual face, out of the cell of ``a`` into that of ``b``."""
+        return self._faces()["dual_face_normals"]
+
+    @property
+    def dual_face_lengths(self) -> np.ndarray:
+        """Length of each interior dual face (centroid to side midpoint) [m]."""
+        return self._faces()["dual_face_lengths"]
+
+    @property
+    def dual_face_midpoints(self) -> np.ndarray:
+        """Midpoint of each interior dual face [m], shape (3 n_triangles, 2)."""
+        return self._faces()["dual_face_midpoints"]
+
+    @property
+    def boundary_face_midpoints(self) -> np.ndarray:
+        """Midpoint of each boundary face [m], shape (2 n_boundary_sides, 2)."""
+        return self._faces()["boundary_face_midpoints"]
 
     @property
     def n_nodes(self) -> int:
@@ -216,8 +265,13 @@ class TriangleMesh:
 
     @property
     def node_in_mesh(self) -> np.ndarray:
-        """Boolean mask, shape (n_nodes,): the node belongs to at least one triangle."""
-        return np.diff(self.node_triangle_indptr) > 0
+        """Boolean mask, shape (n_nodes,): the node belongs to at least one triangle (read-only)."""
+        v = self._lazy.get("node_in_mesh")
+        if v is None:
+            v = np.diff(self.node_triangle_indptr) > 0
+            v.flags.writeable = False
+            self._lazy["node_in_mesh"] = v
+        return v
 
     @property
     def triangle_centroids(self) -> np.ndarray:
@@ -316,20 +370,10 @@ class TriangleMesh:
         pts = np.ascontiguousarray(positions, dtype=np.float64)
         if pts.shape != self.points.shape:
             raise ValueError(f"positions must have shape {self.points.shape}, got {pts.shape}")
-        finite = np.isfinite(pts).all(axis=1)
-        if not finite.all():
-            a = int(np.flatnonzero(~finite)[0])
+        if not np.isfinite(pts).all():
+            a = int(np.flatnonzero(~np.isfinite(pts).all(axis=1))[0])
             raise ValueError(f"positions must be finite, node {a} is at {pts[a].tolist()}")
-        area2 = np.empty(self.n_triangles)
-        _signed_double_areas(pts, self.triangles, area2)
-        bad = area2 <= 0
-        if bad.any():
-            t = int(np.flatnonzero(bad)[0])
-            raise ValueError(
-                f"{int(bad.sum())} triangles inverted or collapsed (area <= 0; first: triangle "
-                f"{t}, nodes {self.triangles[t].tolist()}): rebuild the mesh"
-            )
-        return _with_geometry(self, pts, 0.5 * area2)
+        return _with_geometry(self, pts)
 
     def same_topology(self, other: TriangleMesh) -> bool:
         """True when ``other`` has the same nodes count and triangles (e.g. ``self.moved(x)``)."""
@@ -496,43 +540,23 @@ def _signed_double_area(pts: np.ndarray, tri: np.ndarray) -> np.ndarray:
 
 
 @njit(cache=True)
-def _signed_double_areas(pts, tri, out):
-    """Kernel of `_signed_double_area` (the same arithmetic, bitwise the same result)."""
-    for t in range(tri.shape[0]):
-        i, j, k = tri[t, 0], tri[t, 1], tri[t, 2]
-        e1x = pts[j, 0] - pts[i, 0]
-        e1y = pts[j, 1] - pts[i, 1]
-        e2x = pts[k, 0] - pts[i, 0]
-        e2y = pts[k, 1] - pts[i, 1]
-        out[t] = e1x * e2y - e1y * e2x
+def _side_lengths_kernel(pts, sides, out):
+    """``out[s]`` = length of side ``s`` [m]."""
+    for s in range(sides.shape[0]):
+        dx = pts[sides[s, 1], 0] - pts[sides[s, 0], 0]
+        dy = pts[sides[s, 1], 1] - pts[sides[s, 0], 1]
+        out[s] = np.sqrt(dx * dx + dy * dy)
 
 
 @njit(cache=True)
-def _geometry_kernel(
-    pts,
-    tri,
-    sides,
-    boundary_sides,
-    side_triangles,
-    side_lengths,
-    face_normals,
-    face_lengths,
-    face_midpoints,
-    bface_normals,
-    bface_lengths,
-    bface_midpoints,
-):
-    """Side lengths, interior dual faces and boundary faces of counter-clockwise triangles.
+def _faces_kernel(pts, tri, sides, boundary_sides, normals, lengths, midpoints, bmidpoints):
+    """Interior dual faces and boundary-face midpoints of counter-clockwise triangles.
 
     Interior face ``3 t + k``: from the centroid of ``t`` to the midpoint of its local side
     ``k`` (vertices ``a = (k+1) % 3 -> b = (k+2) % 3``); unit normal from the cell of ``a``
     into that of ``b``; midpoint [m]. Boundary faces ``2 m, 2 m + 1``: the halves of boundary
-    side ``m`` at its first and second node, normal out of the mesh.
+    side ``m`` at its first and second node.
     """
-    for s in range(sides.shape[0]):
-        dx = pts[sides[s, 1], 0] - pts[sides[s, 0], 0]
-        dy = pts[sides[s, 1], 1] - pts[sides[s, 0], 1]
-        side_lengths[s] = np.sqrt(dx * dx + dy * dy)
     for t in range(tri.shape[0]):
         cx = (pts[tri[t, 0], 0] + pts[tri[t, 1], 0] + pts[tri[t, 2], 0]) / 3.0
         cy = (pts[tri[t, 0], 1] + pts[tri[t, 1], 1] + pts[tri[t, 2], 1]) / 3.0
@@ -550,11 +574,26 @@ def _geometry_kernel(
                 nx = -nx
                 ny = -ny
             f = 3 * t + k
-            face_normals[f, 0] = nx
-            face_normals[f, 1] = ny
-            face_lengths[f] = length
-            face_midpoints[f, 0] = 0.5 * (mx + cx)
-            face_midpoints[f, 1] = 0.5 * (my + cy)
+            normals[f, 0] = nx
+            normals[f, 1] = ny
+            lengths[f] = length
+            midpoints[f, 0] = 0.5 * (mx + cx)
+            midpoints[f, 1] = 0.5 * (my + cy)
+    for m in range(boundary_sides.shape[0]):
+        s = boundary_sides[m]
+        i = sides[s, 0]
+        j = sides[s, 1]
+        bx = 0.5 * (pts[i, 0] + pts[j, 0])
+        by = 0.5 * (pts[i, 1] + pts[j, 1])
+        for h in range(2):
+            node = i if h == 0 else j
+            bmidpoints[2 * m + h, 0] = 0.5 * (pts[node, 0] + bx)
+            bmidpoints[2 * m + h, 1] = 0.5 * (pts[node, 1] + by)
+
+
+@njit(cache=True)
+def _boundary_faces(pts, sides, boundary_sides, side_triangles, normals, lengths):
+    """Outward unit normal and length (half the side) of every boundary face [m]."""
     for m in range(boundary_sides.shape[0]):
         s = boundary_sides[m]
         i = sides[s, 0]
@@ -564,18 +603,75 @@ def _geometry_kernel(
         blen = np.sqrt(dx * dx + dy * dy)
         # the triangle on the left of i -> j: the outside is to the right, and vice versa
         sign = 1.0 if side_triangles[s, 0] >= 0 else -1.0
-        ox = sign * dy / blen
-        oy = -sign * dx / blen
-        bx = 0.5 * (pts[i, 0] + pts[j, 0])
-        by = 0.5 * (pts[i, 1] + pts[j, 1])
         for h in range(2):
-            node = i if h == 0 else j
             f = 2 * m + h
-            bface_normals[f, 0] = ox
-            bface_normals[f, 1] = oy
-            bface_lengths[f] = 0.5 * blen
-            bface_midpoints[f, 0] = 0.5 * (pts[node, 0] + bx)
-            bface_midpoints[f, 1] = 0.5 * (pts[node, 1] + by)
+            normals[f, 0] = sign * dy / blen
+            normals[f, 1] = -sign * dx / blen
+            lengths[f] = 0.5 * blen
+
+
+#: Rows per block of the parallel passes (one call of a row kernel per block).
+BLOCK = 4096
+
+
+@njit(cache=True)
+def _triangle_area_rows(lo, hi, pts, tri, area, third):
+    """Areas of triangles ``lo:hi`` (half the signed double area) and a third of each [m^2].
+
+    Returns how many are not positive (inverted or collapsed).
+    """
+    bad = 0
+    for t in range(lo, hi):
+        i, j, k = tri[t, 0], tri[t, 1], tri[t, 2]
+        a2 = (pts[j, 0] - pts[i, 0]) * (pts[k, 1] - pts[i, 1]) - (pts[j, 1] - pts[i, 1]) * (
+            pts[k, 0] - pts[i, 0]
+        )
+        area[t] = 0.5 * a2
+        third[t] = area[t] / 3.0
+        if not a2 > 0.0:
+            bad += 1
+    return bad
+
+
+@njit(cache=True)
+def _nodal_area_rows(lo, hi, indptr, indices, third, nodal):
+    """Nodal areas of nodes ``lo:hi``: their triangles' thirds in CSR order [m^2]."""
+    for a in range(lo, hi):
+        s = 0.0
+        for q in range(indptr[a], indptr[a + 1]):
+            s += third[indices[q]]
+        nodal[a] = s
+
+
+@njit(cache=True)
+def _areas_serial(pts, tri, indptr, indices, area, third, nodal):
+    bad = _triangle_area_rows(0, tri.shape[0], pts, tri, area, third)
+    _nodal_area_rows(0, pts.shape[0], indptr, indices, third, nodal)
+    return bad
+
+
+@njit(cache=True, parallel=True)
+def _areas_parallel(pts, tri, indptr, indices, area, third, nodal):
+    nt, n = tri.shape[0], pts.shape[0]
+    bad = 0
+    for blk in prange((nt + BLOCK - 1) // BLOCK):
+        bad += _triangle_area_rows(blk * BLOCK, min(nt, (blk + 1) * BLOCK), pts, tri, area, third)
+    for blk in prange((n + BLOCK - 1) // BLOCK):
+        _nodal_area_rows(blk * BLOCK, min(n, (blk + 1) * BLOCK), indptr, indices, third, nodal)
+    return bad
+
+
+def _areas(pts, tri, indptr, indices, area, nodal) -> int:
+    """Triangle areas (half the signed double area, <= 0 when inverted) and nodal areas [m^2].
+
+    ``nodal[a]`` is the sum of ``area[t] / 3`` over the node's triangles in the order of the
+    node-to-triangle CSR (ascending triangles: the order of a scatter over triangles, so the
+    same floats on any thread count). Returns the number of triangles with ``area <= 0``.
+    """
+    third = np.empty(tri.shape[0])
+    if pts.shape[0] >= PARALLEL_MIN_NODES and numba.get_num_threads() > 1:
+        return _areas_parallel(pts, tri, indptr, indices, area, third, nodal)
+    return _areas_serial(pts, tri, indptr, indices, area, third, nodal)
 
 
 def _build(pts: np.ndarray, tri: np.ndarray, area: np.ndarray, source: np.ndarray) -> TriangleMesh:
@@ -623,22 +719,17 @@ def _build(pts: np.ndarray, tri: np.ndarray, area: np.ndarray, source: np.ndarra
         node_triangle_slots=(order % 3).astype(np.int64),
         triangle_areas=area,
         nodal_areas=area,
-        side_lengths=area,
         boundary_sides=boundary_sides,
         boundary_nodes=_sorted_unique(boundary_face_nodes, n),
         dual_face_nodes=np.ascontiguousarray(np.stack([a, b], axis=-1).reshape(-1, 2)),
-        dual_face_normals=area,
-        dual_face_lengths=area,
-        dual_face_midpoints=area,
         dual_face_sides=triangle_sides.ravel().copy(),
         boundary_face_nodes=boundary_face_nodes,
         boundary_face_normals=area,
         boundary_face_lengths=area,
-        boundary_face_midpoints=area,
         boundary_face_sides=np.repeat(boundary_sides, 2),
         triangle_source=np.ascontiguousarray(source, dtype=np.int64),
     )
-    return _with_geometry(topology, pts, area)
+    return _with_geometry(topology, pts)
 
 
 def _sorted_unique(nodes: np.ndarray, n: int) -> np.ndarray:
@@ -648,58 +739,54 @@ def _sorted_unique(nodes: np.ndarray, n: int) -> np.ndarray:
     return np.flatnonzero(mask).astype(np.int64)
 
 
-def _with_geometry(topology: TriangleMesh, pts: np.ndarray, area: np.ndarray) -> TriangleMesh:
-    """A mesh with the topology arrays of ``topology`` and the geometry of ``pts``."""
-    nt, ns = topology.n_triangles, topology.n_sides
-    nb = topology.boundary_sides.shape[0]
-    side_lengths = np.empty(ns)
-    face_normals = np.empty((3 * nt, 2))
-    face_lengths = np.empty(3 * nt)
-    face_midpoints = np.empty((3 * nt, 2))
+def _with_geometry(topology: TriangleMesh, pts: np.ndarray) -> TriangleMesh:
+    """A mesh with the topology arrays of ``topology`` and the geometry of ``pts``.
+
+    Raises ValueError when a triangle has inverted or collapsed (area <= 0).
+    """
+    nt, nb = topology.n_triangles, topology.boundary_sides.shape[0]
+    tri = topology.triangles
+    nodal = np.empty(pts.shape[0])
+    tri_area = np.empty(nt)
+    bad = _areas(
+        pts, tri, topology.node_triangle_indptr, topology.node_triangle_indices, tri_area, nodal
+    )
+    if bad:
+        t = int(np.flatnonzero(~(tri_area > 0))[0])
+        raise ValueError(
+            f"{bad} triangles inverted or collapsed (area <= 0; first: triangle {t}, nodes "
+            f"{tri[t].tolist()}): rebuild the mesh"
+        )
     bface_normals = np.empty((2 * nb, 2))
     bface_lengths = np.empty(2 * nb)
-    bface_midpoints = np.empty((2 * nb, 2))
-    _geometry_kernel(
-        pts,
-        topology.triangles,
-        topology.sides,
-        topology.boundary_sides,
-        topology.side_triangles,
-        side_lengths,
-        face_normals,
-        face_lengths,
-        face_midpoints,
-        bface_normals,
+    _boundary_faces(
+        pts, topology.sides, topology.boundary_sides, topology.side_triangles, bface_normals,
         bface_lengths,
-        bface_midpoints,
-    )
-    area = np.ascontiguousarray(area, dtype=np.float64)
-    nodal_areas = np.bincount(
-        topology.triangles.ravel(), weights=np.repeat(area / 3.0, 3), minlength=pts.shape[0]
-    ).astype(np.float64)
+    )  # fmt: skip
+    lazy = {k: v for k, v in topology._lazy.items() if k in _TOPOLOGY_CACHE}
     return TriangleMesh(
         points=pts,
-        triangles=topology.triangles,
+        triangles=tri,
         sides=topology.sides,
         triangle_sides=topology.triangle_sides,
         side_triangles=topology.side_triangles,
         node_triangle_indptr=topology.node_triangle_indptr,
         node_triangle_indices=topology.node_triangle_indices,
         node_triangle_slots=topology.node_triangle_slots,
-        triangle_areas=area,
-        nodal_areas=nodal_areas,
-        side_lengths=side_lengths,
+        triangle_areas=tri_area,
+        nodal_areas=nodal,
         boundary_sides=topology.boundary_sides,
         boundary_nodes=topology.boundary_nodes,
         dual_face_nodes=topology.dual_face_nodes,
-        dual_face_normals=face_normals,
-        dual_face_lengths=face_lengths,
-        dual_face_midpoints=face_midpoints,
         dual_face_sides=topology.dual_face_sides,
         boundary_face_nodes=topology.boundary_face_nodes,
         boundary_face_normals=bface_normals,
         boundary_face_lengths=bface_lengths,
-        boundary_face_midpoints=bface_midpoints,
         boundary_face_sides=topology.boundary_face_sides,
         triangle_source=topology.triangle_source,
+        _lazy=lazy,
     )
+
+
+#: Cached values that depend on the topology only (shared by `TriangleMesh.moved` meshes).
+_TOPOLOGY_CACHE = ("node_in_mesh",)

@@ -148,14 +148,13 @@ def held_dofs(particles: Particles, rotation=True) -> np.ndarray:
     return np.column_stack(cols).ravel()
 
 
-def gershgorin_bound(particles: Particles, bonds: Bonds, k_n, k_s, k_r, rotation=True, extra=None):
-    """Upper bound on the largest eigenvalue of ``M^-1/2 A M^-1/2`` for a bond matrix A.
+def gershgorin_rows(particles: Particles, bonds: Bonds, k_n, k_s, k_r, rotation=True):
+    """Gershgorin row sums of ``M^-1/2 A M^-1/2`` for a bond matrix A, one per DOF.
 
     Diagonal blocks of each particle are summed exactly before taking absolute values;
-    off-diagonal blocks (one per bond) add their absolute row sums. Held DOFs are removed.
-    ``extra`` (n,) [same unit] is added to the rows of each particle's free translational
-    DOFs (a per-particle stiffness the bond matrix does not hold, e.g. the pore fluid's).
-    Returns the bound [1/s^2 for stiffness, 1/s for damping].
+    off-diagonal blocks (one per bond) add their absolute row sums. Held DOFs have zero rows.
+    Returns an array of shape ``(per n,)`` (``per`` = 3 with rotation, else 2) [1/s^2 for
+    stiffness, 1/s for damping]; `gershgorin_bound` is its maximum.
     """
     per = 3 if rotation else 2
     n = particles.n
@@ -176,12 +175,31 @@ def gershgorin_bound(particles: Particles, bonds: Bonds, k_n, k_s, k_r, rotation
         np.add.at(diag, pj, scaled[:, per:, per:])
         np.add.at(off_rows, dofs[:, :per].ravel(), np.abs(scaled[:, :per, per:]).sum(2).ravel())
         np.add.at(off_rows, dofs[:, per:].ravel(), np.abs(scaled[:, per:, :per]).sum(2).ravel())
-    rows = np.abs(diag).sum(axis=2).ravel() + off_rows
+    return np.abs(diag).sum(axis=2).ravel() + off_rows
+
+
+def max_row_with_extra(rows, particles: Particles, rotation=True, extra=None) -> float:
+    """The largest of the Gershgorin ``rows`` (`gershgorin_rows`), 0 when there are none.
+
+    ``extra`` (n,) is first added to the rows of each particle's free translational DOFs.
+    """
     if extra is not None:
-        add = np.zeros((n, per))
+        per = 3 if rotation else 2
+        add = np.zeros((particles.n, per))
         add[:, 0] = extra
         add[:, 1] = extra
         add = add.ravel()
         add[held_dofs(particles, rotation)] = 0.0
         rows = rows + add
     return float(rows.max()) if rows.size else 0.0
+
+
+def gershgorin_bound(particles: Particles, bonds: Bonds, k_n, k_s, k_r, rotation=True, extra=None):
+    """Upper bound on the largest eigenvalue of ``M^-1/2 A M^-1/2`` for a bond matrix A.
+
+    The largest `gershgorin_rows` entry; ``extra`` (n,) [same unit] is added to the rows of
+    each particle's free translational DOFs (a per-particle stiffness the bond matrix does not
+    hold, e.g. the pore fluid's). Returns the bound [1/s^2 for stiffness, 1/s for damping].
+    """
+    rows = gershgorin_rows(particles, bonds, k_n, k_s, k_r, rotation)
+    return max_row_with_extra(rows, particles, rotation, extra)

@@ -34,7 +34,7 @@ from .state import (
     Particles,
     check_real,
 )
-from .timestep import stable_time_step
+from .timestep import GershgorinCache, limit_from_parts
 
 DEFAULT_SAFETY = 0.9  # default step = DEFAULT_SAFETY * predicted stable step
 # A coordinate beyond this many radii of its particle has a float spacing above ~2e-5 radii:
@@ -262,6 +262,7 @@ class LatticeModel:
         "_ledger",
         "_initial_energy",
         "_stable",
+        "_gershgorin",
         "_primed",
         "_extra_omega2",
         "_verlet_rebuilds",
@@ -381,6 +382,7 @@ class LatticeModel:
         self._csr = None
         self._scratch = None
         self._stable = None
+        self._gershgorin = GershgorinCache()
         self._primed = False
         self._time_step = None
         self._rebuild_topology()
@@ -460,6 +462,7 @@ class LatticeModel:
             force_blocks[0] = total
             self._walls = w._replace(energy_blocks=np.zeros((npb, 2)), force_blocks=force_blocks)
         self._stable = None
+        self._gershgorin.clear()
         self._primed = False
         self._bond_scale = None
 
@@ -578,16 +581,16 @@ class LatticeModel:
             extra = contact_omega2_bound(
                 self.particles, law, self._rotation, bool(self._walls_list)
             )
+        # the bond pass is kept for the class table in use (the extra stiffness of the pore
+        # fluid changes at every remesh; the bonds' rows do not)
+        parts = self._gershgorin.parts(
+            self.particles, self.bonds, table, self._rotation, self.viscous,
+            keep=table is self.classes,
+        )  # fmt: skip
         # local damping amplifies the force of the highest mode up to (1 + alpha) F:
         # the leapfrog limit becomes 2 / sqrt((1 + alpha) omega_max^2)
-        return stable_time_step(
-            self.particles,
-            self.bonds,
-            table,
-            self._rotation,
-            self.viscous,
-            extra,
-            particle_omega2=self._extra_omega2,
+        return limit_from_parts(
+            parts, self.particles, self._rotation, extra, self._extra_omega2
         ) / np.sqrt(1.0 + self._local_damping)
 
     def set_time_step(self, dt: float, *, allow_unstable: bool = False) -> None:
@@ -735,6 +738,7 @@ class LatticeModel:
 
     def _limit_changed(self, what: str) -> float:
         self._stable = None
+        self._gershgorin.clear()
         limit = self.stable_time_step()
         if self._time_step > limit:
             new = DEFAULT_SAFETY * limit

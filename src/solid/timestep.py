@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .linear import gershgorin_bound
+from .linear import gershgorin_bound, gershgorin_rows, max_row_with_extra
 from .state import BondClassTable, Bonds, Particles
 
 
@@ -44,11 +44,63 @@ def stable_time_step(
     ``particle_omega2`` (n,) [1/s^2] adds to the rows of each particle's free translational
     DOFs before the maximum is taken (`solid.linear.gershgorin_bound`).
     """
-    omega2 = gershgorin_bound(
-        particles, bonds, table.kn, table.ks, table.kr, rotation, extra=particle_omega2
-    )
-    omega2 += extra_stiffness
+    parts = gershgorin_parts(particles, bonds, table, rotation, viscous)
+    return limit_from_parts(parts, particles, rotation, extra_stiffness, particle_omega2)
+
+
+def gershgorin_parts(
+    particles: Particles, bonds: Bonds, table: BondClassTable, rotation=True, viscous=True
+) -> tuple[np.ndarray, float]:
+    """(stiffness rows of `solid.linear.gershgorin_rows`, damping-rate bound [1/s]).
+
+    What `stable_time_step` needs from the bonds; a caller that adds a changing per-particle
+    stiffness keeps these and calls `limit_from_parts` (the bond pass costs seconds at 10^5
+    particles, the addition microseconds).
+    """
+    rows = gershgorin_rows(particles, bonds, table.kn, table.ks, table.kr, rotation)
     rate = 0.0
     if viscous and table.viscous:
         rate = gershgorin_bound(particles, bonds, table.eta_n, table.eta_s, table.eta_r, rotation)
+    return rows, rate
+
+
+def limit_from_parts(
+    parts, particles: Particles, rotation=True, extra_stiffness=0.0, particle_omega2=None
+) -> float:
+    """`stable_time_step` from `gershgorin_parts` and the extra stiffness (see there) [s]."""
+    rows, rate = parts
+    omega2 = max_row_with_extra(rows, particles, rotation, particle_omega2)
+    omega2 += extra_stiffness
     return critical_time_step(np.sqrt(omega2), rate)
+
+
+class GershgorinCache:
+    """The bond part of the stable step (`gershgorin_parts`) kept for one bond set and table.
+
+    A cache, not state: `parts` recomputes it whenever the table, the bonds object or the
+    viscous switch differ from the ones it was computed for, and `clear` forgets it (the
+    owner calls it when masses, constraints or the bond topology change).
+    """
+
+    __slots__ = ("_key", "_parts")
+
+    def __init__(self):
+        self.clear()
+
+    def clear(self) -> None:
+        """Forget the kept rows."""
+        self._key = None
+        self._parts = None
+
+    def parts(self, particles, bonds, table, rotation, viscous, keep=True):
+        """`gershgorin_parts` of the arguments, from the cache when they are the same objects.
+
+        ``keep=False`` computes without replacing what is kept (a trial table).
+        """
+        key = (table, bonds, rotation, viscous)
+        if self._key is not None and all(a is b for a, b in zip(self._key, key, strict=True)):
+            return self._parts
+        parts = gershgorin_parts(particles, bonds, table, rotation, viscous)
+        if keep:
+            self._key, self._parts = key, parts
+        return parts
