@@ -10,6 +10,11 @@ What is measured
   0.3 % so that the near-contacts of the packing close, and the pile is relaxed with local
   damping for ``SETTLE_STEPS`` steps; the timed steps are undamped. About 4 touching contacts
   per particle (coordination, ``2 n_contacts / n``).
+- ``settled_pile_full``: the same pile with the full contact law (rolling resistance on,
+  ``ROLLING_STIFFNESS_FACTOR kn R*^2`` capped at ``ROLLING_FRICTION``) and the energy ledger
+  kept; ``settled_pile`` is the like-for-like scene of the established code's reference run
+  (Hooke contacts with tangential history and Coulomb friction: no rolling resistance, no
+  energy books), this one what a user of the full law pays.
 - ``trapdoor_flow``: the same pile with the middle third of the floor a trapdoor removed at
   the start; ``FLOW_STEPS`` steps of discharge run before the timing, so the Verlet list is
   rebuilt during the timed steps (neighbour search measured).
@@ -43,6 +48,14 @@ rebuilds_per_1000_steps : float
     Verlet-list rebuilds per 1000 timed steps.
 coordination : float
     ``2 n_contacts / n_particles``.
+pass_particles, pass_bonds, pass_contacts, pass_walls, pass_rebuild : float
+    Per-pass breakdown: the share of each pass (gather and integrate; bond law; contact law;
+    wall pass; Verlet-list rebuilds) in `solid.LatticeModel.pass_seconds` over
+    ``BREAKDOWN_STEPS`` steps after the timing, which runs the passes of the fused step one
+    Python call each (NaN with the energy ledger, which only the fused step keeps).
+pass_step_s : float
+    That run's time per step [s] (the fused step's is ``wall_s / steps``; the difference is
+    the call overhead of the pass-by-pass run).
 
 Targets (informational: printed as PASS/MISS, never asserted)
 ---------------------------------------------------------------
@@ -93,13 +106,24 @@ RESTITUTION = 0.3
 BOND_STRENGTH = 2.0  # [N]
 IMPACT_SPEED = 3.0  # [m/s]
 SKIN = 0.5 * RADIUS_MIN  # [m]
+ROLLING_STIFFNESS_FACTOR = 0.25  # full law: k_roll = factor * kn * R*^2 [N m/rad]
+ROLLING_FRICTION = 0.05  # full law: rolling moment cap mu_r R* F_n
+BREAKDOWN_STEPS = 200
+PASSES = ("particles", "bonds", "contacts", "walls", "rebuild")
 
 _PACKINGS: dict = {}
 
 
-def _law(r_mean: float) -> solid.ContactLaw:
+def _law(r_mean: float, rolling: bool = False) -> solid.ContactLaw:
     m_pair = 0.5 * DENSITY * math.pi * r_mean**2 * THICKNESS
-    return solid.ContactLaw.with_restitution(KN, KS, FRICTION, RESTITUTION, m_pair)
+    extra = {}
+    if rolling:
+        r_eff = 0.5 * r_mean
+        extra = {
+            "rolling_stiffness": ROLLING_STIFFNESS_FACTOR * KN * r_eff**2,
+            "rolling_friction": ROLLING_FRICTION,
+        }
+    return solid.ContactLaw.with_restitution(KN, KS, FRICTION, RESTITUTION, m_pair, **extra)
 
 
 def _packing(n_particles: int) -> geometry.Packing:
@@ -114,11 +138,14 @@ def _packing(n_particles: int) -> geometry.Packing:
     return _PACKINGS[n_particles]
 
 
-def build_pile(n_particles: int, trapdoor: bool = False) -> solid.LatticeModel:
+def build_pile(
+    n_particles: int, trapdoor: bool = False, full_law: bool = False
+) -> solid.LatticeModel:
     """Settled granular pile (contacts only) in a closed box of four walls.
 
     With ``trapdoor`` the middle third of the floor opens at the end of the settling and
-    ``FLOW_STEPS`` steps of discharge run before the model is returned.
+    ``FLOW_STEPS`` steps of discharge run before the model is returned; ``full_law`` adds
+    rolling resistance and keeps the energy ledger.
     """
     pk, side = _packing(n_particles)
     pk = geometry.Packing(pk.position, pk.radius * 1.003)
@@ -140,10 +167,11 @@ def build_pile(n_particles: int, trapdoor: bool = False) -> solid.LatticeModel:
         classes,
         gravity=(0.0, -9.81),
         local_damping=0.7,
-        contact_law=_law(float(np.mean(pk.radius))),
+        contact_law=_law(float(np.mean(pk.radius)), rolling=full_law),
         walls=walls,
         skin=SKIN,
         parallel=True,
+        track_energy=full_law,
     )
     model.step(SETTLE_STEPS)
     model.local_damping = 0.0
@@ -231,6 +259,12 @@ def measure(
     p = model.particles
     touching = _touching(model)
     n, nb = p.n, model.bonds.n
+    breakdown = dict.fromkeys(PASSES, float("nan"))
+    pass_step = float("nan")
+    if not model.track_energy:
+        seconds = model.pass_seconds(BREAKDOWN_STEPS)
+        pass_step = sum(seconds.values())
+        breakdown = {k: v / pass_step for k, v in seconds.items()}
     return {
         "kernel": kernel,
         "case": case,
@@ -249,6 +283,8 @@ def measure(
         "rebuilds_per_1000_steps": 1000.0 * rebuilds / (repeats * steps),
         "coordination": 2.0 * touching / n,
         "broken_fraction": float(np.mean(model.bonds.state == solid.SEPARATED)) if nb else 0.0,
+        **{f"pass_{k}": float(v) for k, v in breakdown.items()},
+        "pass_step_s": pass_step,
         "load_1min": load,
         "other_cpu": other,
     }
@@ -284,19 +320,34 @@ def _note(rec: dict) -> str:
 def format_table(records: list[dict]) -> str:
     """Fixed-width table of the records with the PASS/MISS note of the target."""
     head = (
-        f"{'kernel':<24}{'case':<14}{'n':>8}{'bonds':>8}{'thr':>4}{'steps':>7}{'wall_s':>7}"
+        f"{'kernel':<24}{'case':<18}{'n':>8}{'bonds':>8}{'thr':>4}{'steps':>7}{'wall_s':>7}"
         f"{'part_stp/s':>11}{'ns/p-st':>8}{'contact%':>9}{'reb/1k':>7}{'n_cont':>8}"
         f"{'z':>5}{'B/part':>7}{'load':>6}{'other':>6}  target"
+    )
+    head_b = (
+        f"{'per-pass share':<24}{'case':<18}{'n':>8}{'thr':>4}{'integr%':>8}{'bonds%':>7}"
+        f"{'contact%':>9}{'walls%':>7}{'rebuild%':>9}{'ns/p-st':>8}{'fused':>7}"
     )
     lines = [head, "-" * len(head)]
     for r in records:
         lines.append(
-            f"{r['kernel']:<24}{r['case']:<14}{r['n_particles']:>8d}{r['n_bonds']:>8d}"
+            f"{r['kernel']:<24}{r['case']:<18}{r['n_particles']:>8d}{r['n_bonds']:>8d}"
             f"{r['threads']:>4d}{r['steps']:>7d}{r['wall_s']:>7.2f}"
             f"{r['particle_steps_per_s']:>11.3e}{1e9 / r['particle_steps_per_s']:>8.1f}"
             f"{100 * r['contact_share']:>9.1f}{r['rebuilds_per_1000_steps']:>7.1f}"
             f"{r['n_contacts']:>8d}{r['coordination']:>5.2f}{r['bytes_per_particle']:>7.0f}"
             f"{r['load_1min']:>6.2f}{r['other_cpu']:>6.2f}  {_note(r)}"
+        )
+    lines += ["", head_b, "-" * len(head_b)]
+    for r in records:
+        if not math.isfinite(r["pass_step_s"]):
+            continue
+        lines.append(
+            f"{r['kernel']:<24}{r['case']:<18}{r['n_particles']:>8d}{r['threads']:>4d}"
+            f"{100 * r['pass_particles']:>8.1f}{100 * r['pass_bonds']:>7.1f}"
+            f"{100 * r['pass_contacts']:>9.1f}{100 * r['pass_walls']:>7.1f}"
+            f"{100 * r['pass_rebuild']:>9.1f}{1e9 * r['pass_step_s'] / r['n_particles']:>8.1f}"
+            f"{1e9 / r['particle_steps_per_s']:>7.1f}"
         )
     lines.append(
         f"scale: established granular code {ESTABLISHED_2P:.1e} (2 processes), "
@@ -329,6 +380,7 @@ def run(quick: bool = False, threads: list[int] | None = None) -> list[dict]:
     records: list[dict] = []
     builders = (
         ("granular_contacts", "settled_pile", lambda n: build_pile(n)),
+        ("granular_contacts", "settled_pile_full", lambda n: build_pile(n, full_law=True)),
         ("granular_contacts", "trapdoor_flow", lambda n: build_pile(n, trapdoor=True)),
         ("fracture_bonds_contacts", "fracturing", build_fracture),
     )

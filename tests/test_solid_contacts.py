@@ -253,6 +253,46 @@ def test_granular_run_is_identical_on_one_and_two_threads():
     np.testing.assert_array_equal(results[0][1], results[1][1])
 
 
+def test_pass_by_pass_timing_steps_exactly_like_the_fused_step():
+    """`pass_seconds` runs the passes of `step` one call each: the same run, bitwise."""
+    runs = []
+    for timed in (False, True):
+        rng = np.random.default_rng(7)
+        pk = geometry.triangular_lattice(20, 15, 0.01)
+        pos = pk.position + rng.normal(scale=3e-4, size=pk.position.shape)
+        law = solid.ContactLaw(
+            1e4, 5e3, 30.0, 0.05, 0.05, rolling_stiffness=0.1, rolling_friction=0.05
+        )
+        model = _loose(
+            pos, np.full(pk.n, 0.0099), law, gravity=(0.0, -9.81),
+            walls=[solid.Wall((-1.0, -0.02), (2.0, -0.02))],
+        )  # fmt: skip
+        model.particles.velocity[:] = rng.normal(scale=0.3, size=pos.shape)
+        model.invalidate()
+        if timed:
+            seconds = model.pass_seconds(200)
+            assert set(seconds) == {"particles", "bonds", "contacts", "walls", "rebuild"}
+            assert all(v >= 0 for v in seconds.values())
+            assert seconds["contacts"] > 0 and seconds["rebuild"] > 0
+        else:
+            model.step(200)
+        runs.append((model, model.counters.verlet_rebuilds))
+    (a, ra), (b, rb) = runs
+    assert ra == rb > 1  # the motion asked for rebuilds, at the same steps
+    assert a.step_count == b.step_count and a.time == pytest.approx(b.time, rel=1e-12)
+    np.testing.assert_array_equal(a.particles.position, b.particles.position)
+    np.testing.assert_array_equal(a.particles.spin, b.particles.spin)
+    np.testing.assert_array_equal(a.contacts.shear_force, b.contacts.shear_force)
+
+
+def test_pass_by_pass_timing_refuses_a_model_keeping_energy_books():
+    pk = geometry.triangular_lattice(4, 4, 0.01)
+    law = solid.ContactLaw(1e4, 5e3, 30.0, 0.05, 0.05)
+    model = _loose(pk.position, np.full(pk.n, 0.0099), law, track_energy=True)
+    with pytest.raises(ValueError, match="track_energy"):
+        model.pass_seconds(3)
+
+
 def test_reorder_mid_run_changes_nothing_but_round_off():
     pk = geometry.triangular_lattice(10, 8, 0.01)
     bond = solid.BondClass(1e6, 4e5, 2e5)

@@ -965,6 +965,55 @@ class LatticeModel:
             self._rebuild_contacts()
         return done
 
+    def pass_seconds(self, n_steps: int) -> dict[str, float]:
+        """Advance ``n_steps`` steps one pass at a time and time each pass [s per step].
+
+        The fused step (`step`) runs its passes inside one compiled loop; this runs the same
+        passes, in the same order and with the same arithmetic, one Python call each, so the
+        time of each is seen: ``particles`` (gather the bond, contact and wall rows and
+        integrate), ``bonds``, ``contacts`` (the contact law over the Verlet pairs), ``walls``,
+        and ``rebuild`` (Verlet-list builds, when the motion asks for one), each averaged over
+        the steps. A profiling tool for benchmarks: the call overhead (tens of microseconds
+        per pass) is included, divergence checks and scheduled wall removals wait for the
+        next `step`, and a model that keeps the energy ledger is refused (the books are kept
+        by the fused loop only).
+        """
+        steps = _checked_step_count(n_steps)
+        if self._track_energy:
+            raise ValueError("pass_seconds: not with track_energy (the fused step keeps the books)")
+        if not self._primed:
+            self.prime()
+        opts = self._options(self._time_step, self._use_parallel())
+        out = dict.fromkeys(("particles", "bonds", "contacts", "walls", "rebuild"), 0.0)
+        clock = _time.perf_counter
+        for _ in range(steps):
+            kin, bonds = self._kinematics(), self._bond_arrays()
+            t_new = self.time + self._time_step
+            t0 = clock()
+            _kernels.particle_pass(opts, kin, bonds, self.contacts, self._walls, self._scratch)
+            t1 = clock()
+            _kernels.bond_pass(t_new, opts, kin, bonds, self.classes, self._scratch)
+            t2 = clock()
+            if opts.has_contacts:
+                _kernels.contact_pass(opts, kin, self.contacts, bonds, self._c_params)
+            t3 = clock()
+            if opts.has_walls:
+                _kernels.wall_pass(opts, kin, self._walls, self._w_params)
+            t4 = clock()
+            self.time = t_new
+            self.step_count += 1
+            out["particles"] += t1 - t0
+            out["bonds"] += t2 - t1
+            out["contacts"] += t3 - t2
+            out["walls"] += t4 - t3
+            if opts.has_contacts and self._scratch.particle_blocks[:, 3].max(initial=0.0) > (
+                opts.rebuild_disp2
+            ):
+                t5 = clock()
+                self._rebuild_contacts()
+                out["rebuild"] += clock() - t5
+        return {k: v / steps for k, v in out.items()}
+
     def check(self) -> None:
         """Raise `SimulationDiverged` on a diverged run (docs/solid.md, stepping).
 
