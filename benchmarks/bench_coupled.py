@@ -16,7 +16,11 @@ up, then timed for at least 1 s (0.2 s in ``quick``), best of 3:
 - ``fluid_step``: `fluid.DarcyFlow.advance` over the same step, mesh fixed;
 - ``solid_via_simulation``: a dry `Simulation` (no fluid) against `LatticeModel.step`
   (``overhead``, the relative extra cost; the two timed alternately on the same step count);
-- ``remesh``: one rebuild of the fluid mesh with the mass transfer (at 10^5: target < 0.5 s).
+- ``remesh``: one rebuild of the fluid mesh with the mass transfer and the coupled-limit
+  update, by a new triangulation (what an inverted triangle costs; at 10^5: target < 0.5 s);
+- ``remesh_flips``: the same after a random motion of ``REPAIR_MOTION`` radii per particle,
+  by edge flips (`geometry.flipped_to_delaunay`, the default repair when no triangle
+  inverted).
 
 Record fields: ``kernel``, ``n_particles``, ``threads``, ``scheme``, ``steps``, ``wall_s``,
 ``step_s`` (per step) [s], ``exchange_share`` (exchange over the coupled step),
@@ -54,6 +58,7 @@ PERMEABILITY = 1e-15
 FULL_SIZES, QUICK_SIZES = (10_000, 100_000), (10_000,)
 SCHEMES = {"explicit": fluid.Explicit(), "implicit": fluid.BACKWARD_EULER}
 TARGET_RATIO, TARGET_EXCHANGE, TARGET_REMESH_S, TARGET_OVERHEAD = 1.5, 0.2, 0.5, 0.02
+REPAIR_MOTION = 0.25  # remesh_flips: random motion of each particle, in radii
 
 
 def build(n_particles: int, scheme: str, seed: int = 0):
@@ -187,9 +192,20 @@ def measure(n: int, scheme: str, threads: int, min_wall: float) -> list[dict]:
                      "load_1min": _load_1min(), "other_cpu": other})  # fmt: skip
         t = time.perf_counter()
         link._remesh(model)
-        recs.append({**base, "kernel": "remesh", "steps": 1, "wall_s": time.perf_counter() - t,
-                     "step_s": time.perf_counter() - t, "load_1min": _load_1min(),
-                     "other_cpu": float("nan")})  # fmt: skip
+        t = time.perf_counter() - t
+        recs.append({**base, "kernel": "remesh", "steps": 1, "wall_s": t, "step_s": t,
+                     "load_1min": _load_1min(), "other_cpu": float("nan")})  # fmt: skip
+        # the repair by flips after a motion (the last use of this model: it is moved by hand)
+        rng = np.random.default_rng(1)
+        x = model.particles.position
+        x += rng.uniform(-1, 1, x.shape) * REPAIR_MOTION * RADIUS
+        remeshes = link.remeshes
+        t = time.perf_counter()
+        link._remesh(model, flips=True)
+        t = time.perf_counter() - t
+        assert link.remeshes == remeshes + 1
+        recs.append({**base, "kernel": "remesh_flips", "steps": 1, "wall_s": t, "step_s": t,
+                     "load_1min": _load_1min(), "other_cpu": float("nan")})  # fmt: skip
     return recs
 
 
@@ -242,10 +258,10 @@ def run(quick: bool = False, threads: list[int] | None = None) -> list[dict]:
                   f"(n={r['n_particles']} {r['scheme']} thr={r['threads']}): "
                   f"{r['ratio_to_parts']:.2f}, {100 * r['exchange_share']:.1f} % "
                   f"{'PASS' if ok else 'MISS'}")  # fmt: skip
-        if r["kernel"] == "remesh" and r["n_particles"] >= 99_000:
+        if r["kernel"] in ("remesh", "remesh_flips") and r["n_particles"] >= 99_000:
             ok = r["wall_s"] < TARGET_REMESH_S
-            print(f"target remesh at 1e5 < {TARGET_REMESH_S} s: {r['wall_s']:.3f} s "
-                  f"{'PASS' if ok else 'MISS'}")  # fmt: skip
+            print(f"target {r['kernel']} at 1e5 (thr={r['threads']}) < {TARGET_REMESH_S} s: "
+                  f"{r['wall_s']:.3f} s {'PASS' if ok else 'MISS'}")  # fmt: skip
         if r["kernel"] == "solid_via_simulation":
             ok = r["overhead"] <= TARGET_OVERHEAD
             print(f"target dry Simulation within 2 % of LatticeModel.step "

@@ -129,16 +129,18 @@ def test_undrained_compression_of_a_sealed_sample_gives_the_biot_pressure():
     assert np.ptp(p) < 1e-4 * expected
 
 
+@pytest.mark.parametrize("incremental", [True, False])  # repair by flips, or triangulate anew
 @settings(max_examples=5, deadline=None)
 @given(seed=st.integers(0, 1000))
-def test_fluid_mass_is_conserved_through_remeshes_of_a_shaken_lattice(seed):
+def test_fluid_mass_is_conserved_through_remeshes_of_a_shaken_lattice(incremental, seed):
     model = lattice_model(8, 8)
     rng = np.random.default_rng(seed)
     model.particles.velocity[:] = rng.normal(scale=2.0, size=model.particles.velocity.shape)
     model.invalidate()
     p0 = rng.uniform(0.0, 2e6, model.particles.n)
     spec = PoreFluid(WATER, PermeabilityLaw(1e-13), pressure=p0,
-                     remesh=RemeshPolicy(min_angle=0.0, max_displacement=1e-3))  # fmt: skip
+                     remesh=RemeshPolicy(min_angle=0.0, max_displacement=1e-3,
+                                         incremental=incremental))  # fmt: skip
     sim = Simulation(model, spec)
     worst = 0.0
     for _ in range(20):

@@ -342,3 +342,46 @@ def test_area_kernels_agree_bitwise_on_one_and_many_threads():
         mesh.triangles.ravel(), weights=np.repeat(out[0][0] / 3.0, 3), minlength=mesh.n_nodes
     )
     np.testing.assert_array_equal(out[0][1], scatter)
+
+
+def _jittered_grid(seed, n=16, jitter=0.2):
+    rng = np.random.default_rng(seed)
+    g = np.stack(np.meshgrid(np.arange(n), np.arange(n)), axis=-1).reshape(-1, 2).astype(float)
+    inner = (g > 0).all(axis=1) & (g < n - 1).all(axis=1)
+    g[inner] += rng.uniform(-jitter, jitter, (int(inner.sum()), 2))
+    return g, inner, rng
+
+
+@settings(max_examples=12, deadline=None)
+@given(st.integers(0, 2**31 - 1))
+def test_flips_reach_the_delaunay_triangulation_of_the_moved_points(seed):
+    """Interior motion of a grid (the hull fixed): flipping gives Qhull's triangulation."""
+    from particle_lattice.geometry import flipped_to_delaunay
+
+    g, inner, rng = _jittered_grid(seed)
+    mesh = delaunay_mesh(g, max_side_factor=None)
+    x = g.copy()
+    x[inner] += rng.uniform(-0.3, 0.3, (int(inner.sum()), 2))
+    try:
+        flipped = flipped_to_delaunay(mesh, x)
+    except ValueError:  # the motion inverted a triangle: not a case for flips
+        return
+    fresh = delaunay_mesh(x, max_side_factor=None)
+    assert {tuple(sorted(t)) for t in flipped.triangles} == {
+        tuple(sorted(t)) for t in fresh.triangles
+    }
+    _check_invariants(flipped)
+    np.testing.assert_array_equal(flipped.boundary_nodes, mesh.boundary_nodes)
+
+
+def test_flips_keep_a_delaunay_mesh_and_refuse_an_inverted_one():
+    from particle_lattice.geometry import flipped_to_delaunay
+
+    g, inner, rng = _jittered_grid(3)
+    mesh = delaunay_mesh(g, max_side_factor=None)
+    same = flipped_to_delaunay(mesh, g)
+    assert same.triangles is mesh.triangles  # nothing to flip: the moved mesh itself
+    x = g.copy()
+    x[:, 0] *= -1  # every triangle turns clockwise
+    with pytest.raises(ValueError, match="inverted"):
+        flipped_to_delaunay(mesh, x)

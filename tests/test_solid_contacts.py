@@ -273,13 +273,15 @@ def test_pass_by_pass_timing_steps_exactly_like_the_fused_step():
             seconds = model.pass_seconds(200)
             assert set(seconds) == {"particles", "bonds", "contacts", "walls", "rebuild"}
             assert all(v >= 0 for v in seconds.values())
-            assert seconds["contacts"] > 0 and seconds["rebuild"] > 0
+            assert seconds["contacts"] > 0
+            assert seconds["rebuild"] > 0
         else:
             model.step(200)
         runs.append((model, model.counters.verlet_rebuilds))
     (a, ra), (b, rb) = runs
     assert ra == rb > 1  # the motion asked for rebuilds, at the same steps
-    assert a.step_count == b.step_count and a.time == pytest.approx(b.time, rel=1e-12)
+    assert a.step_count == b.step_count
+    assert a.time == pytest.approx(b.time, rel=1e-12)
     np.testing.assert_array_equal(a.particles.position, b.particles.position)
     np.testing.assert_array_equal(a.particles.spin, b.particles.spin)
     np.testing.assert_array_equal(a.contacts.shear_force, b.contacts.shear_force)

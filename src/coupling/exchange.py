@@ -504,7 +504,9 @@ def undrained_eigenpair(
         v0 = np.asarray(start, dtype=np.float64)
         if v0.shape != (n,) or not np.all(np.isfinite(v0)) or not np.any(v0):
             v0 = None  # not a usable start (another mesh size): a random one
-    theta, vec = spla.eigsh(op, k=1, which="LA", tol=1e-6, v0=v0)
+    # any tolerance keeps the bound (the residual norm is added); 1e-4 loosens it by about
+    # that fraction and takes a third fewer products than 1e-6 from a warm start
+    theta, vec = spla.eigsh(op, k=1, which="LA", tol=1e-4, v0=v0)
     v = vec[:, 0]
     return float(theta[0] + np.linalg.norm(apply(v) - theta[0] * v)), v
 

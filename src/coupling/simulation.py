@@ -91,16 +91,24 @@ class RemeshPolicy:
     - a particle has moved more than ``max_displacement`` times the smallest radius since the
       last build (the triangulation is then no longer Delaunay, in general).
 
+    With ``incremental`` (the default) a mesh whose triangles are all still valid is repaired
+    by edge flips (`geometry.flipped_to_delaunay`: the same domain, Delaunay again, a few
+    hundredths of the cost of a new triangulation); an inverted triangle, or a mesh made of
+    bonds only (``PoreFluid.bonded_mesh``), takes a new triangulation (`delaunay_mesh`).
+
     Parameters
     ----------
     min_angle : float
         [deg] in [0, 30).
     max_displacement : float
         Fraction of the smallest radius [-], > 0.
+    incremental : bool
+        Repair by flips where possible (else always triangulate anew).
     """
 
     min_angle: float = 5.0
     max_displacement: float = 0.5
+    incremental: bool = True
 
     def __post_init__(self):
         if not (np.isfinite(self.min_angle) and 0.0 <= self.min_angle < 30.0):
@@ -471,9 +479,10 @@ class _FluidLink:
         t0 = time.perf_counter()
         x = model.particles.position
         self.work_on_solid += _kernels.work_and_advance(self.force, x, self._x_prev)
-        if self._must_remesh(x):
+        why = self._must_remesh(x)
+        if why:
             t_r = time.perf_counter()
-            self._remesh(model)
+            self._remesh(model, flips=why != "inverted")
             self.timings["remesh"] += time.perf_counter() - t_r
         vp = ex.pore_volume(self.mesh, self.solid_volume, self.thickness)
         p_before = self.flow.pressure.copy()
@@ -581,18 +590,19 @@ class _FluidLink:
             return self._permeability(model)
         return None
 
-    def _must_remesh(self, x) -> bool:
+    def _must_remesh(self, x) -> str:
+        """Why the mesh must be rebuilt (``inverted``, ``angle``, ``motion``), or ``""``."""
         try:
             moved = self.mesh.moved(x)
         except ValueError:
-            return True
+            return "inverted"
         self.mesh = moved
         pol = self.spec.remesh
         if x.size == 0:
-            return False
+            return ""
         disp2 = _kernels.max_squared_distance(x, self.reference)
         if disp2 > (pol.max_displacement * self.r_min) ** 2:
-            return True
+            return "motion"
         # angles change only as particles move relative to each other: look again after a
         # motion of ANGLE_CHECK_MOTION smallest radii since the last look
         if pol.min_angle > 0:
@@ -600,12 +610,19 @@ class _FluidLink:
             if moved2 > (ANGLE_CHECK_MOTION * self.r_min) ** 2:
                 self._angle_reference = x.copy()
                 if np.degrees(moved.triangle_angles.min()) < pol.min_angle:
-                    return True
-        return False
+                    return "angle"
+        return ""
 
-    def _remesh(self, model: solid.LatticeModel) -> None:
+    def _remesh(self, model: solid.LatticeModel, flips: bool = False) -> None:
         p = model.particles
-        new = self._build_mesh(p.position, p.radius, model)
+        new = None
+        if flips and self.spec.remesh.incremental and not self.spec.bonded_mesh:
+            try:
+                new = geometry.flipped_to_delaunay(self.mesh, p.position)
+            except ValueError:  # a triangle inverted after all: triangulate anew
+                new = None
+        if new is None:
+            new = self._build_mesh(p.position, p.radius, model)
         self.mesh = new
         self.solid_volume = ex.solid_volume(new, p.radius, self.thickness)
         self.bond_side = new.side_index(np.column_stack([model.bonds.i, model.bonds.j]))

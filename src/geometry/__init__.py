@@ -24,7 +24,7 @@ from .joints import (
     remove_crossing_bonds,
     segments_intersect,
 )
-from .mesh import TriangleMesh, delaunay_mesh
+from .mesh import TriangleMesh, delaunay_mesh, flipped_to_delaunay
 from .packing import Packing, square_lattice, triangular_lattice
 from .random_packing import RECOMMENDED_BOND_GAP, random_packing
 from .regions import (
@@ -47,6 +47,7 @@ __all__ = [
     "boundary_strip",
     "classify_bonds",
     "delaunay_mesh",
+    "flipped_to_delaunay",
     "drop_inter_grain_bonds",
     "find_bonds",
     "grain_solidity",

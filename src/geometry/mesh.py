@@ -41,7 +41,7 @@ from scipy.spatial import Delaunay, QhullError, cKDTree
 
 from .packing import Packing
 
-__all__ = ["TriangleMesh", "as_node_indices", "delaunay_mesh"]
+__all__ = ["TriangleMesh", "as_node_indices", "delaunay_mesh", "flipped_to_delaunay"]
 
 #: Default of ``max_side_factor``: a triangle is removed when one of its sides is longer than
 #: this multiple of the local spacing. It must exceed sqrt(2) (diagonal of a square lattice) and
@@ -497,6 +497,145 @@ def delaunay_mesh(
     order = np.lexsort((tri.max(axis=1), tri.min(axis=1)))
     tri = np.ascontiguousarray(tri[order])
     return _build(pts, tri, 0.5 * area2[keep][order], source[order])
+
+
+def flipped_to_delaunay(mesh: TriangleMesh, positions) -> TriangleMesh:
+    """The mesh on new positions with its interior sides flipped until it is Delaunay.
+
+    Lawson's algorithm: an interior side whose opposite vertex lies inside the circumcircle
+    of the other triangle (by more than a relative ``FLIP_TOLERANCE``, so cocircular points
+    do not flip back and forth) is replaced by the other diagonal of its quadrilateral, and
+    the four sides around it are looked at again. It keeps the nodes, the number of triangles
+    and the boundary sides (the domain: holes and free surfaces stay where they are), and ends
+    with the Delaunay triangulation of that domain; on a convex point set with no removed
+    triangle this is `delaunay_mesh` (``max_side_factor=None``) of the new positions. The cost
+    is one pass over the triangles plus a few operations per flip, against a Qhull
+    triangulation for `delaunay_mesh`. ``triangle_source`` keeps the rows of ``mesh``.
+
+    Parameters
+    ----------
+    mesh : TriangleMesh
+        The current mesh.
+    positions : array_like, shape (n_nodes, 2)
+        New node positions [m], finite.
+
+    Raises
+    ------
+    ValueError
+        If a position is not finite or a triangle has inverted or collapsed on the new
+        positions (flips cannot repair that: rebuild with `delaunay_mesh`).
+    """
+    moved = mesh.moved(positions)  # validates and refuses inverted triangles
+    tri = moved.triangles.copy()
+    st, ts = moved.side_triangles, moved.triangle_sides
+    nbr = np.where(st[ts, 0] == np.arange(tri.shape[0])[:, None], st[ts, 1], st[ts, 0])
+    flips = _lawson_flips(moved.points, tri, np.ascontiguousarray(nbr), FLIP_TOLERANCE)
+    if flips < 0:
+        raise ValueError("flipped_to_delaunay: the flips did not converge (rebuild the mesh)")
+    if flips == 0:
+        return moved
+    order = np.lexsort((tri.max(axis=1), tri.min(axis=1)))
+    tri = np.ascontiguousarray(tri[order])
+    return _build(moved.points, tri, moved.triangle_areas, moved.triangle_source[order])
+
+
+#: Relative tolerance of the in-circle test of `flipped_to_delaunay` (of the products of the
+#: squared side lengths): a side flips only when clearly not Delaunay.
+FLIP_TOLERANCE = 1e-10
+
+
+@njit(cache=True)
+def _incircle(pts, a, b, c, d):
+    """Positive when ``d`` lies inside the circumcircle of the counter-clockwise ``a, b, c``.
+
+    Returns (determinant, scale): the scale is the sum of the magnitudes of its terms, for a
+    relative tolerance.
+    """
+    adx = pts[a, 0] - pts[d, 0]
+    ady = pts[a, 1] - pts[d, 1]
+    bdx = pts[b, 0] - pts[d, 0]
+    bdy = pts[b, 1] - pts[d, 1]
+    cdx = pts[c, 0] - pts[d, 0]
+    cdy = pts[c, 1] - pts[d, 1]
+    ad = adx * adx + ady * ady
+    bd = bdx * bdx + bdy * bdy
+    cd = cdx * cdx + cdy * cdy
+    t1 = ad * (bdx * cdy - bdy * cdx)
+    t2 = bd * (cdx * ady - cdy * adx)
+    t3 = cd * (adx * bdy - ady * bdx)
+    return t1 + t2 + t3, abs(t1) + abs(t2) + abs(t3)
+
+
+@njit(cache=True)
+def _lawson_flips(pts, tri, nbr, tol):
+    """Flip interior sides of counter-clockwise ``tri`` in place until all are Delaunay.
+
+    ``nbr[t, k]`` is the triangle across local side ``k`` of ``t`` (-1 on the boundary), kept
+    up to date. Returns the number of flips, or -1 if they exceed 50 per triangle (a
+    non-terminating case: the caller rebuilds).
+    """
+    nt = tri.shape[0]
+    cap = 3 * nt + 64
+    stack_t = np.empty(cap, dtype=np.int64)
+    stack_k = np.empty(cap, dtype=np.int64)
+    top = 0
+    for t in range(nt):
+        for k in range(3):
+            if nbr[t, k] > t:
+                stack_t[top] = t
+                stack_k[top] = k
+                top += 1
+    flips = 0
+    while top > 0:
+        top -= 1
+        t = stack_t[top]
+        k = stack_k[top]
+        u = nbr[t, k]
+        if u < 0:
+            continue
+        a = tri[t, k]
+        b = tri[t, (k + 1) % 3]
+        c = tri[t, (k + 2) % 3]
+        m = 0
+        while nbr[u, m] != t:
+            m += 1
+        d = tri[u, m]
+        det, scale = _incircle(pts, a, b, c, d)
+        if not det > tol * scale:
+            continue
+        flips += 1
+        if flips > 50 * nt + 1000:
+            return -1
+        n_ca = nbr[t, (k + 1) % 3]
+        n_ab = nbr[t, (k + 2) % 3]
+        n_bd = nbr[u, (m + 1) % 3]
+        n_dc = nbr[u, (m + 2) % 3]
+        # t = (a, b, d), u = (a, d, c): both counter-clockwise (the quad a, b, d, c is convex)
+        tri[t, 0], tri[t, 1], tri[t, 2] = a, b, d
+        nbr[t, 0], nbr[t, 1], nbr[t, 2] = n_bd, u, n_ab
+        tri[u, 0], tri[u, 1], tri[u, 2] = a, d, c
+        nbr[u, 0], nbr[u, 1], nbr[u, 2] = n_dc, n_ca, t
+        if n_bd >= 0:
+            for j in range(3):
+                if nbr[n_bd, j] == u:
+                    nbr[n_bd, j] = t
+        if n_ca >= 0:
+            for j in range(3):
+                if nbr[n_ca, j] == t:
+                    nbr[n_ca, j] = u
+        if top + 4 > cap:  # grow the stack
+            cap *= 2
+            nt_ = np.empty(cap, dtype=np.int64)
+            nk_ = np.empty(cap, dtype=np.int64)
+            nt_[:top] = stack_t[:top]
+            nk_[:top] = stack_k[:top]
+            stack_t, stack_k = nt_, nk_
+        stack_t[top], stack_k[top] = t, 0
+        stack_t[top + 1], stack_k[top + 1] = t, 2
+        stack_t[top + 2], stack_k[top + 2] = u, 0
+        stack_t[top + 3], stack_k[top + 3] = u, 1
+        top += 4
+    return flips
 
 
 def _check_not_collinear(pts: np.ndarray) -> None:
