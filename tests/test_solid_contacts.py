@@ -523,3 +523,45 @@ def test_wall_and_disk_contacts_share_the_law_and_its_signs():
     assert wall[0] < -5e-3  # friction acted
     assert wall[1] < -1.0  # and rolling resistance
     np.testing.assert_allclose(wall, disk, rtol=2e-3)  # O(delta / r) = 1e-3
+
+
+@pytest.mark.parametrize("bonded", [False, True])
+def test_reorder_of_sliding_contacts_changes_nothing_but_round_off(bonded):
+    """A pair whose ends swap keeps its shear force (a component along its own tangent).
+
+    Frictional, rolling contacts of a granular gas (no bonds at all, or bonds that all broke)
+    are renumbered mid-run by `reorder`; the run goes on as without it, to round-off.
+    """
+    lattice = geometry.triangular_lattice(8, 8, 0.005)
+    scrambled = np.random.default_rng(3).permutation(lattice.n)  # reorder() swaps many pairs
+    pk = geometry.Packing(lattice.position[scrambled], lattice.radius[scrambled])
+    law = solid.ContactLaw(1e6, 4e5, 30.0, rolling_stiffness=0.02, rolling_friction=0.1)
+    weak = solid.BondClass(1e6, 4e5, 2e5, tensile_force=1e-6, cohesion_force=1e-6)
+
+    def run(reorder):
+        if bonded:
+            model = solid.LatticeModel.from_packing(
+                pk, weak, RHO, T, reorder=False, contact_law=law, gravity=(0.0, 0.0)
+            )
+        else:
+            model = solid.LatticeModel(
+                solid.Particles.from_packing(pk, RHO, T),
+                solid.Bonds.from_pairs(np.zeros((0, 2))),
+                solid.BondClassTable.from_classes([weak]),
+                contact_law=law,
+                gravity=(0.0, 0.0),
+            )
+        angle = np.random.default_rng(1).uniform(0.0, 2.0 * np.pi, pk.n)
+        model.particles.velocity[:] = np.stack([np.cos(angle), np.sin(angle)], axis=1)
+        model.step(40)
+        if reorder:
+            perm = model.reorder()
+            assert not np.array_equal(perm, np.arange(pk.n))
+        model.step(40)
+        out = np.empty_like(model.particles.position)
+        out[model.particles.id] = model.particles.position
+        return out
+
+    a, b = run(False), run(True)
+    # with the shear force flipped on a swap the disks drifted apart by microns
+    np.testing.assert_allclose(a, b, rtol=0, atol=1e-12)

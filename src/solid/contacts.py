@@ -260,8 +260,9 @@ class ContactState(NamedTuple):
 
         ``new_index_of_old[p]`` is the new index of old particle p (-1: removed) and
         ``new_bond_of_old[b]`` that of old bond b (-1: dropped). Pairs with a removed end are
-        dropped; a pair whose ends change places flips its shear force, rolling moment and
-        force, and swaps its torques; the list is re-sorted by ``(i, j)``.
+        dropped; a pair whose ends change places flips its rolling moment and force and swaps
+        its torques (its shear force is a component along its own tangent, which flips with
+        the normal, so it keeps its value); the list is re-sorted by ``(i, j)``.
         """
         new_index_of_old = np.asarray(new_index_of_old)
         n = int(np.count_nonzero(new_index_of_old >= 0))
@@ -279,7 +280,9 @@ class ContactState(NamedTuple):
         flip = swap[key]
         out[flip, 2], out[flip, 3] = self.out[rows[flip], 3], self.out[rows[flip], 2]
         bond = self.bond[rows]
-        bond = np.where(bond >= 0, np.asarray(new_bond_of_old)[np.maximum(bond, 0)], -1)
+        new_bond_of_old = np.asarray(new_bond_of_old)
+        if new_bond_of_old.size:
+            bond = np.where(bond >= 0, new_bond_of_old[np.maximum(bond, 0)], -1)
         ref = self.reference_position
         if ref.shape[0] == new_index_of_old.shape[0]:
             moved = np.empty((n, 2))
@@ -292,7 +295,7 @@ class ContactState(NamedTuple):
             lo[key].astype(np.int32),
             hi[key].astype(np.int32),
             bond.astype(np.int64),
-            self.shear_force[rows] * sign,
+            self.shear_force[rows].copy(),
             self.rolling_moment[rows] * sign,
             out,
             ref,
