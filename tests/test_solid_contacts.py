@@ -224,7 +224,8 @@ def test_moving_wall_work_enters_the_energy_balance():
     assert abs(e.balance_error) < 2e-2 * e.external_work
 
 
-def test_granular_run_is_identical_on_one_and_two_threads():
+@pytest.mark.parametrize("track_energy", [False, True])
+def test_granular_run_is_identical_on_one_and_two_threads(track_energy):
     import numba
 
     if numba.config.NUMBA_NUM_THREADS < 2:
@@ -245,12 +246,15 @@ def test_granular_run_is_identical_on_one_and_two_threads():
             gravity=(0.0, -9.81),
             parallel=True,
             walls=[solid.Wall((-1.0, -0.02), (2.0, -0.02))],
+            track_energy=track_energy,
         )
         model.step(300)
-        results.append((model.particles.position.copy(), model.contacts.shear_force.copy()))
+        books = model.energy() if track_energy else None
+        results.append((model.particles.position.copy(), model.contacts.shear_force.copy(), books))
     numba.set_num_threads(numba.config.NUMBA_NUM_THREADS)
     np.testing.assert_array_equal(results[0][0], results[1][0])
     np.testing.assert_array_equal(results[0][1], results[1][1])
+    assert results[0][2] == results[1][2]  # the energy books too, bit for bit
 
 
 def test_reorder_mid_run_changes_nothing_but_round_off():

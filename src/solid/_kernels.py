@@ -95,7 +95,11 @@ class WallArrays(NamedTuple):
     ``start, end (nw, 2)`` current end points [m] (moved by ``velocity (nw, 2)`` [m/s] every
     step), ``active (nw,)`` bool; per disk-wall pair the shear force ``shear_force (n, nw)``
     [N] and rolling moment ``rolling_moment (n, nw)`` [N m] of the contact law (the disk is i,
-    the wall j); ``out (n, 3)`` the summed wall force (Fx, Fy) [N] and torque [N m] on each
+    the wall j), and, with energy tracking, ``previous_force (n, nw, 3)``: the total shear
+    force [N], the normal dashpot force [N] and the power of the wall force on the wall's
+    motion ``F . v_wall`` [W] at the last pass (``(0, nw, 3)`` without energy tracking: the
+    second half of their work is booked in the next step, see `contact_law`);
+    ``out (n, 3)`` the summed wall force (Fx, Fy) [N] and torque [N m] on each
     disk; ``near (n,)`` uint8 flags of disks that may touch a wall; per particle block k
     ``energy_blocks[k] = (work of moving walls, dissipation)`` [J] and ``force_blocks[k, w]``
     the force [N] the disks of block k exert on wall w.
@@ -111,6 +115,7 @@ class WallArrays(NamedTuple):
     near: np.ndarray
     energy_blocks: np.ndarray
     force_blocks: np.ndarray
+    previous_force: np.ndarray
 
 
 class Scratch(NamedTuple):
@@ -135,8 +140,11 @@ class Ledger(NamedTuple):
 
     Accumulated: ``external_work`` (external forces, gravity, reactions of held DOFs),
     ``damping`` (local damping), ``viscous``, ``slip`` (return to the yield surface),
-    ``broken`` (released by separating bonds), ``contact`` (contact dissipation), ``wall_work``
-    (work of moving walls), ``wall_dissipation``, ``removed`` (energy of removed particles).
+    ``broken`` (released by separating bonds), ``contact`` (contact dissipation: dashpots,
+    friction, rolling friction and the spring energy lost on opening, see `contact_law`),
+    ``wall_work`` (work of moving walls, trapezoid of the wall force), ``wall_dissipation``
+    (as ``contact``, and the springs of a vanishing wall), ``removed`` (energy of removed
+    particles).
     Snapshots at the last report time: ``kinetic``, ``bond_stored``, ``contact_stored``,
     ``wall_stored``, and ``initial`` (the leapfrog energy at the first step).
     """
@@ -569,17 +577,30 @@ def particle_pass(opts, kin, bonds, contacts, walls, scratch):
 
 
 @njit(cache=True, inline="always")
-def contact_law(delta, gn, gs, dw, fs, mr, r_eff, dt, law, track):
+def contact_law(delta, gn, gs, dw, fs, mr, r_eff, dt, law, track, fs_tot_old, fn_visc_old):
     """Contact forces for overlap ``delta > 0`` [m] (see the comment above).
 
     ``gn, gs`` [m/s] relative contact velocity, ``dw = w_j - w_i`` [rad/s], ``fs`` [N] and
     ``mr`` [N m] the stored shear force and rolling moment, ``r_eff = R*`` [m], ``law`` a
-    `solid.contacts.ContactParams`. Returns (fn_total, fs_total, m_roll, fs_stored, dissipated
-    [J]); the dissipation is only formed when ``track``.
+    `solid.contacts.ContactParams`; ``fs_tot_old`` and ``fn_visc_old`` [N] the total shear
+    force and the normal dashpot force of the last pass (read only when ``track``).
+    Returns (fn_total, fs_total, m_roll, fs_stored, fn_dashpot, dissipated [J]); the
+    dissipation is only formed when ``track``.
+
+    Dissipation of the step, in the leapfrog sense (docs/solid.md, energy): the forces of the
+    last pass (``t``) and of this one (``t + dt``) each act for half of the interval on the
+    velocity ``g(t + dt/2)`` of this pass, so the work the contact takes from the particles is
+    the trapezoid ``(F(t) + F(t + dt))/2 . g dt``, and what its springs do not store is
+    dissipated: ``(fn_d(t) + fn_d(t+dt))/2 gn dt`` (dashpot)
+    ``+ (fs_tot(t) + fs_tot(t+dt))/2 gs dt - [fs^2/2ks]`` (shear: friction and dashpot)
+    ``+ (mr(t) + mr(t+dt))/2 dw dt - [mr^2/2k_roll]`` (rolling), ``[.]`` the change over the
+    step. An elastic spring below its cap books zero (to round-off): its increment is exactly
+    ``k g dt``. The normal spring is conservative and books nothing.
     """
     kn = law.kn
     fn_el = -kn * delta
-    fn = fn_el + law.eta_n * gn
+    fn_visc = law.eta_n * gn
+    fn = fn_el + fn_visc
     fs_old = fs
     fs = fs + law.ks * gs * dt
     fmax = law.mu * kn * delta
@@ -589,8 +610,10 @@ def contact_law(delta, gn, gs, dw, fs, mr, r_eff, dt, law, track):
         fs = fs_tot
     e_diss = 0.0
     if track:
-        e_diss = (fn - fn_el) * gn * dt
-        e_diss += fs_tot * gs * dt - 0.5 * (fs * fs - fs_old * fs_old) * law.inv_ks
+        e_diss = 0.5 * (fn_visc_old + fn_visc) * gn * dt
+        e_diss += (
+            0.5 * (fs_tot_old + fs_tot) * gs * dt - 0.5 * (fs * fs - fs_old * fs_old) * law.inv_ks
+        )
     if law.k_roll > 0.0:
         mr_old = mr
         mr = mr + law.k_roll * dw * dt
@@ -598,19 +621,45 @@ def contact_law(delta, gn, gs, dw, fs, mr, r_eff, dt, law, track):
         if abs(mr) > cap:
             mr = cap if mr > 0.0 else -cap
         if track:
-            e_diss += mr * dw * dt - 0.5 * (mr * mr - mr_old * mr_old) * law.inv_k_roll
-    return fn, fs_tot, mr, fs, e_diss
+            e_diss += (
+                0.5 * (mr_old + mr) * dw * dt - 0.5 * (mr * mr - mr_old * mr_old) * law.inv_k_roll
+            )
+    return fn, fs_tot, mr, fs, fn_visc, e_diss
+
+
+@njit(cache=True)
+def _pair_velocity(position, velocity, spin, radius, i, j, rotation):
+    """Relative contact velocity ``(gn, gs, dw)`` of pair ``(i, j)`` at the current positions."""
+    dx = position[j, 0] - position[i, 0]
+    dy = position[j, 1] - position[i, 1]
+    d = np.sqrt(dx * dx + dy * dy)
+    nx = dx / d
+    ny = dy / d
+    sx = -ny
+    sy = nx
+    gx = velocity[j, 0] - velocity[i, 0]
+    gy = velocity[j, 1] - velocity[i, 1]
+    dw = 0.0
+    if rotation:
+        ai = d * radius[i] / (radius[i] + radius[j])
+        lever = ai * spin[i] + (d - ai) * spin[j]
+        gx -= lever * sx
+        gy -= lever * sy
+        dw = spin[j] - spin[i]
+    return gx * nx + gy * ny, gx * sx + gy * sy, dw
 
 
 @njit(cache=True)
 def _contact_block(blk, opts, kin, contacts, bond_state, law):
     dt = opts.dt
+    track = opts.track_energy
     position = kin.position
     velocity = kin.velocity
     spin = kin.spin
     radius = kin.radius
     c_fs = contacts.shear_force
     c_mr = contacts.rolling_moment
+    c_prev = contacts.previous_force
     c_out = contacts.out
     c_i = contacts.i
     c_j = contacts.j
@@ -628,8 +677,16 @@ def _contact_block(blk, opts, kin, contacts, bond_state, law):
         d2 = dx * dx + dy * dy
         rsum = radius[i] + radius[j]
         if (b >= 0 and bond_state[b] != SEPARATED) or d2 >= rsum * rsum:
-            # stored shear and rolling energy lost on opening
-            e_diss += 0.5 * (c_fs[c] * c_fs[c] * inv_ks + c_mr[c] * c_mr[c] * inv_k_roll)
+            if track and (c_prev[c, 0] != 0.0 or c_prev[c, 1] != 0.0 or c_mr[c] != 0.0):
+                # the forces of the last pass still act for half of this interval (see
+                # `contact_law`): the second half of their work is dissipated here
+                gn, gs, dw = _pair_velocity(position, velocity, spin, radius, i, j, opts.rotation)
+                e_diss += 0.5 * (c_prev[c, 1] * gn + c_prev[c, 0] * gs + c_mr[c] * dw) * dt
+            if track:
+                # stored shear and rolling energy lost on opening
+                e_diss += 0.5 * (c_fs[c] * c_fs[c] * inv_ks + c_mr[c] * c_mr[c] * inv_k_roll)
+                c_prev[c, 0] = 0.0
+                c_prev[c, 1] = 0.0
             c_fs[c] = 0.0
             c_mr[c] = 0.0
             c_out[c, 0] = 0.0
@@ -657,10 +714,18 @@ def _contact_block(blk, opts, kin, contacts, bond_state, law):
         gn = gx * nx + gy * ny
         gs = gx * sx + gy * sy
         r_eff = radius[i] * radius[j] * inv_rsum
-        fn, fs_tot, mr, fs, e = contact_law(
-            rsum - d, gn, gs, dw, c_fs[c], c_mr[c], r_eff, dt, law, opts.track_energy
+        fs_tot_old = 0.0
+        fn_visc_old = 0.0
+        if track:
+            fs_tot_old = c_prev[c, 0]
+            fn_visc_old = c_prev[c, 1]
+        fn, fs_tot, mr, fs, fn_visc, e = contact_law(
+            rsum - d, gn, gs, dw, c_fs[c], c_mr[c], r_eff, dt, law, track, fs_tot_old, fn_visc_old
         )
-        e_diss += e
+        if track:
+            e_diss += e
+            c_prev[c, 0] = fs_tot
+            c_prev[c, 1] = fn_visc
         c_fs[c] = fs
         c_mr[c] = mr
         c_out[c, 0] = fn * nx + fs_tot * sx
@@ -698,6 +763,8 @@ def _wall_block(blk, opts, kin, walls, law):
     wall_velocity = walls.velocity
     wall_fs = walls.shear_force
     wall_mr = walls.rolling_moment
+    wall_prev = walls.previous_force
+    track = opts.track_energy
     wall_out = walls.out
     force_blocks = walls.force_blocks
     near = walls.near
@@ -727,11 +794,24 @@ def _wall_block(blk, opts, kin, walls, law):
             if not active[w]:
                 wall_fs[p, w] = 0.0
                 wall_mr[p, w] = 0.0
+                if track:
+                    wall_prev[p, w, 0] = 0.0
+                    wall_prev[p, w, 1] = 0.0
+                    wall_prev[p, w, 2] = 0.0
                 continue
-            # bounding-box test first: most disks are far from most walls
+            # bounding-box test first: most disks are far from most walls (a disk that
+            # touched the wall at the last pass is looked at: its force's work is not done)
             if (
                 wall_fs[p, w] == 0.0
                 and wall_mr[p, w] == 0.0
+                and (
+                    not track
+                    or (
+                        wall_prev[p, w, 0] == 0.0
+                        and wall_prev[p, w, 1] == 0.0
+                        and wall_prev[p, w, 2] == 0.0
+                    )
+                )
                 and (
                     px + rp < min(wall_p0[w, 0], wall_p1[w, 0])
                     or px - rp > max(wall_p0[w, 0], wall_p1[w, 0])
@@ -752,10 +832,40 @@ def _wall_block(blk, opts, kin, walls, law):
             dist2 = qx * qx + qy * qy
             r = radius[p]
             if dist2 >= r * r or dist2 == 0.0:
-                e_diss += 0.5 * (
-                    wall_fs[p, w] * wall_fs[p, w] * inv_ks
-                    + wall_mr[p, w] * wall_mr[p, w] * inv_k_roll
-                )
+                if track:
+                    if dist2 > 0.0:
+                        # second half of the work of the last pass's forces (see
+                        # `contact_law`), and of their push on the moving wall
+                        dist = np.sqrt(dist2)
+                        nx = -qx / dist
+                        ny = -qy / dist
+                        gx = wall_velocity[w, 0] - velocity[p, 0]
+                        gy = wall_velocity[w, 1] - velocity[p, 1]
+                        dw = 0.0
+                        if opts.rotation:
+                            gx += dist * spin[p] * ny
+                            gy -= dist * spin[p] * nx
+                            dw = -spin[p]
+                        gn = gx * nx + gy * ny
+                        gs = -gx * ny + gy * nx
+                        e_diss += (
+                            0.5
+                            * (
+                                wall_prev[p, w, 1] * gn
+                                + wall_prev[p, w, 0] * gs
+                                + wall_mr[p, w] * dw
+                            )
+                            * dt
+                        )
+                    e_work += 0.5 * wall_prev[p, w, 2] * dt
+                    # stored shear and rolling energy lost on opening
+                    e_diss += 0.5 * (
+                        wall_fs[p, w] * wall_fs[p, w] * inv_ks
+                        + wall_mr[p, w] * wall_mr[p, w] * inv_k_roll
+                    )
+                    wall_prev[p, w, 0] = 0.0
+                    wall_prev[p, w, 1] = 0.0
+                    wall_prev[p, w, 2] = 0.0
                 wall_fs[p, w] = 0.0
                 wall_mr[p, w] = 0.0
                 continue
@@ -774,15 +884,28 @@ def _wall_block(blk, opts, kin, walls, law):
                 dw = -spin[p]
             gn = gx * nx + gy * ny
             gs = gx * sx + gy * sy
-            fn, fs_tot, mr, fs, e = contact_law(
-                r - dist, gn, gs, dw, wall_fs[p, w], wall_mr[p, w], r, dt, law, opts.track_energy
-            )
+            fs_tot_old = 0.0
+            fn_visc_old = 0.0
+            if track:
+                fs_tot_old = wall_prev[p, w, 0]
+                fn_visc_old = wall_prev[p, w, 1]
+            fn, fs_tot, mr, fs, fn_visc, e = contact_law(
+                r - dist, gn, gs, dw, wall_fs[p, w], wall_mr[p, w], r, dt, law, track,
+                fs_tot_old, fn_visc_old,
+            )  # fmt: skip
             wall_fs[p, w] = fs
             wall_mr[p, w] = mr
-            e_diss += e
             wfx = fn * nx + fs_tot * sx
             wfy = fn * ny + fs_tot * sy
-            e_work += (wfx * wall_velocity[w, 0] + wfy * wall_velocity[w, 1]) * dt
+            if track:
+                e_diss += e
+                # work of the moving wall: like every force, the wall force of the last pass
+                # and this one act for half of the interval each (trapezoid)
+                power = wfx * wall_velocity[w, 0] + wfy * wall_velocity[w, 1]
+                e_work += 0.5 * (wall_prev[p, w, 2] + power) * dt
+                wall_prev[p, w, 0] = fs_tot
+                wall_prev[p, w, 1] = fn_visc
+                wall_prev[p, w, 2] = power
             force_blocks[blk, w, 0] -= wfx
             force_blocks[blk, w, 1] -= wfy
             fx += wfx
@@ -816,6 +939,65 @@ def wall_pass(opts, kin, walls, law):
     else:
         for blk in range(nblocks):
             _wall_block(blk, opts, kin, walls, law)
+
+
+@njit(cache=True)
+def vanishing_wall_books(opts, kin, walls, law, w):
+    """Corrections [J] to the last step's books when wall ``w`` vanishes after it.
+
+    The last pass formed the forces at ``t`` with the wall; when it vanishes at ``t`` they are
+    formed again without it, so they never act. The books of the last interval had their first
+    half of work (`contact_law`) and the springs' energy at ``t``; without them, each disk
+    touching the wall releases ``E(t) - (F(t) . g) dt / 2`` (``E`` its normal, shear and rolling
+    spring energy, ``F`` the normal, shear and rolling forces of the last pass, ``g`` the
+    relative velocity of the interval: exact for a linear spring), and the wall's work loses
+    ``(F . v_wall) dt / 2``. Returns (dissipation, wall work) to add to the pending books.
+    Needs the energy history (``walls.previous_force``).
+    """
+    dt = opts.dt
+    position = kin.position
+    velocity = kin.velocity
+    spin = kin.spin
+    radius = kin.radius
+    wall_fs = walls.shear_force
+    wall_mr = walls.rolling_moment
+    wall_prev = walls.previous_force
+    ex = walls.end[w, 0] - walls.start[w, 0]
+    ey = walls.end[w, 1] - walls.start[w, 1]
+    el2 = ex * ex + ey * ey
+    e_diss = 0.0
+    e_work = 0.0
+    for p in range(position.shape[0]):
+        rx = position[p, 0] - walls.start[w, 0]
+        ry = position[p, 1] - walls.start[w, 1]
+        u = (rx * ex + ry * ey) / el2 if el2 > 0.0 else 0.0
+        u = min(max(u, 0.0), 1.0)
+        qx = rx - u * ex
+        qy = ry - u * ey
+        dist2 = qx * qx + qy * qy
+        r = radius[p]
+        if dist2 >= r * r or dist2 == 0.0:
+            continue
+        dist = np.sqrt(dist2)
+        nx = -qx / dist
+        ny = -qy / dist
+        gx = walls.velocity[w, 0] - velocity[p, 0]
+        gy = walls.velocity[w, 1] - velocity[p, 1]
+        dw = 0.0
+        if opts.rotation:
+            gx += dist * spin[p] * ny
+            gy -= dist * spin[p] * nx
+            dw = -spin[p]
+        gn = gx * nx + gy * ny
+        gs = -gx * ny + gy * nx
+        delta = r - dist
+        fs = wall_fs[p, w]
+        mr = wall_mr[p, w]
+        fn = -law.kn * delta + wall_prev[p, w, 1]
+        stored = 0.5 * (law.kn * delta * delta + fs * fs * law.inv_ks + mr * mr * law.inv_k_roll)
+        e_diss += stored - 0.5 * (fn * gn + wall_prev[p, w, 0] * gs + mr * dw) * dt
+        e_work -= 0.5 * wall_prev[p, w, 2] * dt
+    return e_diss, e_work
 
 
 # --- stored energies ------------------------------------------------------------------------

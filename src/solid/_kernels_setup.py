@@ -162,19 +162,32 @@ def build_pairs(position, radius, skin, bond_start, bond_j):
 
 
 @njit(cache=True)
-def transfer_history(old_i, old_j, old_fs, old_mr, new_i, new_j, new_fs, new_mr):
-    """Copy shear force and rolling moment of pairs present in both sorted lists."""
+def transfer_history(
+    old_i, old_j, old_fs, old_mr, old_prev, new_i, new_j, new_fs, new_mr, new_prev
+):
+    """Copy the history of pairs present in both sorted lists (zero for new pairs).
+
+    Shear force and rolling moment, and the last pass's forces ``prev (n_pairs, 2)`` kept for
+    the energy books (copied when both lists have them: ``(0, 2)`` without energy tracking).
+    """
     a = 0
     no = old_i.shape[0]
+    with_prev = old_prev.shape[0] == no and new_prev.shape[0] == new_i.shape[0]
     for c in range(new_i.shape[0]):
         while a < no and (old_i[a] < new_i[c] or (old_i[a] == new_i[c] and old_j[a] < new_j[c])):
             a += 1
         if a < no and old_i[a] == new_i[c] and old_j[a] == new_j[c]:
             new_fs[c] = old_fs[a]
             new_mr[c] = old_mr[a]
+            if with_prev:
+                new_prev[c, 0] = old_prev[a, 0]
+                new_prev[c, 1] = old_prev[a, 1]
         else:
             new_fs[c] = 0.0
             new_mr[c] = 0.0
+            if with_prev:
+                new_prev[c, 0] = 0.0
+                new_prev[c, 1] = 0.0
 
 
 @njit(cache=True)

@@ -186,8 +186,11 @@ class ContactState(NamedTuple):
     ``rolling_moment`` [N m] histories (contact-law signs: the force of j on i),
     ``out (n_contacts, 4)`` (Fx, Fy, torque_i, torque_j) of the force on i [N, N m], the CSR
     gather ``offsets, entries`` (as for bonds), ``reference_position`` (positions at the last
-    rebuild) [m] and ``energy_blocks`` (dissipation per block) [J]. A named tuple of arrays:
-    the kernels receive it as it is.
+    rebuild) [m], ``energy_blocks`` (dissipation per block) [J] and, with energy tracking,
+    ``previous_force (n_contacts, 2)``: the total shear force and the normal dashpot force [N]
+    of the last pass, whose work over the next half step is booked in the next step
+    (docs/solid.md, energy; ``(0, 2)`` without energy tracking). A named tuple of arrays: the
+    kernels receive it as it is.
     """
 
     i: np.ndarray
@@ -200,6 +203,7 @@ class ContactState(NamedTuple):
     entries: np.ndarray
     reference_position: np.ndarray
     energy_blocks: np.ndarray
+    previous_force: np.ndarray
 
     @property
     def n(self) -> int:
@@ -220,11 +224,23 @@ class ContactState(NamedTuple):
             entries=np.zeros(0, np.int32),
             reference_position=np.zeros((1, 2)),
             energy_blocks=np.zeros((1, 1)),
+            previous_force=np.zeros((0, 2)),
         )
 
     @classmethod
-    def build(cls, position, radius, skin, bonds, previous: ContactState | None) -> ContactState:
-        """Verlet list of pairs with gap < ``skin`` [m]; history copied from ``previous``."""
+    def build(
+        cls,
+        position,
+        radius,
+        skin,
+        bonds,
+        previous: ContactState | None,
+        track_energy: bool = False,
+    ) -> ContactState:
+        """Verlet list of pairs with gap < ``skin`` [m]; history copied from ``previous``.
+
+        ``track_energy`` keeps ``previous_force`` (the energy books need it).
+        """
         n = position.shape[0]
         if n == 0:  # an emptied model (everything removed) has no pairs
             return cls.empty(0)
@@ -232,15 +248,18 @@ class ContactState(NamedTuple):
         pi, pj, pb = _kernels_setup.build_pairs(position, radius, float(skin), bond_start, bonds.j)
         fs = np.zeros(pi.size)
         mr = np.zeros(pi.size)
+        prev = np.zeros((pi.size if track_energy else 0, 2))
         if previous is not None and previous.n:
             old = previous
             _kernels_setup.transfer_history(
-                old.i, old.j, old.shear_force, old.rolling_moment, pi, pj, fs, mr
-            )
-        return cls._assembled(n, pi, pj, pb, fs, mr, np.zeros((pi.size, 4)), position.copy())
+                old.i, old.j, old.shear_force, old.rolling_moment, old.previous_force,
+                pi, pj, fs, mr, prev,
+            )  # fmt: skip
+        out = np.zeros((pi.size, 4))
+        return cls._assembled(n, pi, pj, pb, fs, mr, out, position.copy(), prev)
 
     @classmethod
-    def _assembled(cls, n, pi, pj, pb, fs, mr, out, reference_position) -> ContactState:
+    def _assembled(cls, n, pi, pj, pb, fs, mr, out, reference_position, prev) -> ContactState:
         offsets, entries = _kernels_setup.build_csr(n, pi, pj)
         return cls(
             i=pi,
@@ -253,6 +272,7 @@ class ContactState(NamedTuple):
             entries=entries,
             reference_position=reference_position,
             energy_blocks=np.zeros((max(1, -(-pi.size // _kernels.BLOCK)), 1)),
+            previous_force=prev,
         )
 
     def renumbered(self, new_index_of_old, new_bond_of_old) -> ContactState:
@@ -299,6 +319,8 @@ class ContactState(NamedTuple):
             self.rolling_moment[rows] * sign,
             out,
             ref,
+            # the shear and normal forces keep their values on a swap (as the shear force)
+            self.previous_force[rows] if self.previous_force.shape[0] else self.previous_force,
         )
 
     def touching(self, position, radius, bond_state) -> np.ndarray:

@@ -17,7 +17,7 @@ import numpy as np
 from particle_lattice.geometry import Packing, find_bonds, morton_order
 
 from . import _kernels, _kernels_setup
-from ._kernels import BOOKED
+from ._kernels import BOOKED, PENDING
 from .contacts import ContactLaw, ContactState, Wall, contact_omega2_bound
 from .state import (
     HOLD_ALL,
@@ -103,8 +103,10 @@ class EnergyReport:
     contacts and walls, ``external_work`` includes the work of moving walls, and ``contact``
     the dissipation of disk-disk and disk-wall contacts. The kinetic energy is the leapfrog one,
     ``1/2 m v(t - dt/2) . v(t + dt/2)`` (plus rotation), which the scheme conserves exactly for
-    a linear undamped system. Bond bookkeeping is exact for linear systems; contacts are booked
-    to first order in the step.
+    a linear undamped system. Every dissipation is booked in the same leapfrog sense
+    (docs/solid.md, energy): the balance closes to round-off for linear bonded systems and to
+    second order in the step with contacts and walls (what remains is the normal spring of
+    contacts that open or close between steps, and the geometric non-linearity).
     """
 
     time: float
@@ -367,7 +369,7 @@ class LatticeModel:
         self._skin = float(skin)
         self._c_params = (contact_law or ContactLaw(1.0, 0.0)).params()
         self._w_params = (wall_law or contact_law or ContactLaw(1.0, 0.0)).params()
-        self._walls = _new_walls(walls, particles.n, self.time)
+        self._walls = _new_walls(walls, particles.n, self.time, self._track_energy)
         self._extra_omega2 = None
         self._verlet_rebuilds = 0
         self._verlet_seconds = 0.0
@@ -812,6 +814,15 @@ class LatticeModel:
         w = self._walls
         for k, wall in enumerate(self._walls_list):
             if w.active[k] and self.time >= wall.remove_at - 1e-12 * self._time_step:
+                if self._track_energy and self.step_count > 0:
+                    # the wall's forces at this time never act: the books of the last step
+                    # lose their half of them and gain the energy of the wall's springs
+                    opts = self._options(self._time_step, False)
+                    diss, work = _kernels.vanishing_wall_books(
+                        opts, self._kinematics(), w, self._w_params, k
+                    )
+                    self._ledger.wall_dissipation[PENDING] += diss
+                    self._ledger.wall_work[PENDING] += work
                 w.active[k] = False
                 w.shear_force[:, k] = 0.0
                 w.rolling_moment[:, k] = 0.0
@@ -903,7 +914,9 @@ class LatticeModel:
         """Rebuild the Verlet list (history kept) and form its forces at the current time."""
         t0 = _time.perf_counter()
         p = self.particles
-        c = ContactState.build(p.position, p.radius, self._skin, self.bonds, self.contacts)
+        c = ContactState.build(
+            p.position, p.radius, self._skin, self.bonds, self.contacts, self._track_energy
+        )
         opts = self._options(0.0, self._use_parallel())
         kin = self._kinematics()
         _kernels.contact_pass(opts, kin, c, self._bond_arrays(), self._c_params)
@@ -1305,6 +1318,11 @@ class LatticeModel:
             self._walls = w._replace(
                 shear_force=w.shear_force[old_of_new].copy(),
                 rolling_moment=w.rolling_moment[old_of_new].copy(),
+                previous_force=(
+                    w.previous_force[old_of_new].copy()
+                    if w.previous_force.shape[0]
+                    else w.previous_force
+                ),
                 out=w.out[old_of_new].copy(),
                 near=w.near[old_of_new].copy(),
             )
@@ -1314,7 +1332,7 @@ class LatticeModel:
         self._intact_at_check = int(np.count_nonzero(self.bonds.state == INTACT))
 
 
-def _new_walls(walls, n: int, time: float) -> _kernels.WallArrays:
+def _new_walls(walls, n: int, time: float, track_energy: bool) -> _kernels.WallArrays:
     nw = len(walls)
     npb = max(1, -(-n // _kernels.BLOCK))
     return _kernels.WallArrays(
@@ -1328,6 +1346,7 @@ def _new_walls(walls, n: int, time: float) -> _kernels.WallArrays:
         near=np.ones(n if nw else 1, dtype=np.uint8),
         energy_blocks=np.zeros((npb, 2)),
         force_blocks=np.zeros((npb, nw, 2)),
+        previous_force=np.zeros((n if nw and track_energy else 0, nw, 3)),
     )
 
 
