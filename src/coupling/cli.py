@@ -4,6 +4,7 @@
     plm examples [--show NAME]         plm info OUT.h5
     plm plot OUT.h5 [--frame K] [--field F]     plm export OUT.h5 --vtu [--xdmf]
     plm verify [CASES]                 plm bench [BENCHMARKS]
+    plm sweep SCENE.toml --vary KEY=V1,V2,... [--vary ...] [--out DIR] [--workers N]
 
 A thin layer over library calls. Argument errors are reported argparse-style (usage line and
 message, exit status 2) before any computation; output paths are checked before the work
@@ -218,6 +219,70 @@ def _cmd_run(args, parser) -> int:
     return 130 if result.status == "interrupted" else 0
 
 
+def _workers(text: str) -> int:
+    """A worker count (an integer >= 1)."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be an integer >= 1, got {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be an integer >= 1, got {value}")
+    return value
+
+
+def _cmd_sweep(args, parser) -> int:
+    from . import sweep
+    from .examples import EXAMPLES, example_path
+
+    if args.workers is not None and args.scheduler is not None:
+        parser.error("give --workers N (a new local cluster) or --scheduler ADDRESS, not both")
+    if os.path.exists(args.scene):
+        source = args.scene
+        if os.path.isdir(source):
+            parser.error(f"{args.scene!r} is a folder, not a scene file")
+    elif args.scene in EXAMPLES:
+        source = example_path(args.scene, parser)
+    else:
+        parser.error(
+            f"{args.scene!r} is neither a scene file nor an example ({', '.join(EXAMPLES)})"
+        )
+    try:
+        with open(source, encoding="utf-8") as fh:
+            text = fh.read()
+    except (OSError, UnicodeDecodeError) as exc:
+        parser.error(f"cannot read {source}: {exc}")
+    stem = os.path.splitext(os.path.basename(source))[0]
+    out_dir = os.path.abspath(args.out or f"{stem}-sweep")
+    if os.path.exists(out_dir) and not os.path.isdir(out_dir):
+        parser.error(f"--out {args.out!r} is a file, not a folder")
+    parent = os.path.dirname(out_dir)
+    if not os.path.isdir(out_dir) and not os.path.isdir(parent):
+        parser.error(f"folder {parent!r} of --out {out_dir!r} does not exist")
+    try:
+        variations = [sweep.parse_vary(v) for v in args.vary]
+        tasks = sweep.expand(text, variations, os.path.relpath(source))
+    except sweep.SweepError as exc:
+        parser.error(str(exc))
+
+    def announce(line: str) -> None:
+        print(line, file=sys.stderr, flush=True)
+
+    result = sweep.run_sweep(
+        tasks, out_dir, workers=args.workers, scheduler=args.scheduler, announce=announce
+    )
+    print(
+        f"plm sweep: {len(tasks)} tasks: {result.ran} run, {result.skipped} done before, "
+        f"{result.failed} failed, in {result.wall_s:.1f} s",
+        file=sys.stderr,
+    )
+    for rec in result.records:
+        if rec.status == "failed":
+            shown = ", ".join(f"{k}={v!r}" for k, v in rec.values)
+            print(f"  failed: {shown}: {rec.error}", file=sys.stderr)
+    print(f"wrote: {os.path.relpath(result.summary_path)}")
+    return 1 if result.failed else 0
+
+
 def _cmd_examples(args, parser) -> int:
     from .examples import EXAMPLES, example_path, example_summary
 
@@ -354,6 +419,25 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-plots", action="store_true", help="write no PNG figures at the end")
     p.add_argument("--threads", type=_threads, metavar="N", help="numba threads (default all)")
     p.set_defaults(func=_cmd_run, sub=p)
+
+    p = sub.add_parser(
+        "sweep", help="run a scene for every combination of varied keys, on Dask (docs/sweeps.md)"
+    )
+    p.add_argument("scene", metavar="SCENE", help="scene file (TOML) or an example name")
+    p.add_argument(
+        "--vary",
+        metavar="KEY=V1,V2,...",
+        action="append",
+        required=True,
+        help="a dotted key of the scene and its TOML values, e.g. material.friction_angle=20,30 "
+        "(several --vary: every combination)",
+    )
+    p.add_argument("--out", metavar="DIR", help="output folder (default SCENE-sweep)")
+    p.add_argument(
+        "--workers", type=_workers, metavar="N", help="local Dask workers (default one per core)"
+    )
+    p.add_argument("--scheduler", metavar="ADDRESS", help="use an existing Dask scheduler")
+    p.set_defaults(func=_cmd_sweep, sub=p)
 
     p = sub.add_parser("examples", help="list the embedded example scenes")
     p.add_argument("--show", metavar="NAME", help="print one scene file")
