@@ -13,4 +13,5 @@ BENCHMARK_MODULES: tuple[str, ...] = (
     "bench_coupled",
     "bench_threads",
     "bench_output",
+    "bench_sweep",
 )

@@ -461,9 +461,15 @@ def _outcomes(out_dir: str, task: Task) -> dict:
         return {}
 
 
-def _sort_key(values: tuple):
-    return tuple((type(v).__name__, json.dumps(v, sort_keys=True)) if not isinstance(
-        v, int | float) or isinstance(v, bool) else ("number", v) for _, v in values)  # fmt: skip
+def _sort_key(values: tuple) -> tuple:
+    """Numbers by value, other values (booleans, strings, lists) by their JSON text."""
+    key = []
+    for _, v in values:
+        if isinstance(v, int | float) and not isinstance(v, bool):
+            key.append(("0-number", v, ""))
+        else:
+            key.append((type(v).__name__, 0, json.dumps(v, sort_keys=True)))
+    return tuple(key)
 
 
 def summary_rows(out_dir: str, tasks: Sequence[Task], records: dict) -> tuple[list, list]:
