@@ -209,6 +209,9 @@ def test_a_failing_task_is_recorded_and_the_others_complete(client, tmp_path):
     assert rows["1.0"]["status"] == "failed"
     assert "run.time_step" in rows["1.0"]["error"]
     assert "exceeds the predicted stable limit" in rows["1.0"]["error"]
-    # a failed task runs again on the next sweep; the complete one is skipped
-    again = sw.run_sweep(tasks, str(tmp_path), client=client, progress=lambda r: None)
+    # a failed task runs again on the next sweep (here through --scheduler ADDRESS: an
+    # existing cluster); the complete one is skipped
+    again = sw.run_sweep(
+        tasks, str(tmp_path), scheduler=client.scheduler.address, progress=lambda r: None
+    )
     assert (again.ran, again.skipped, again.failed) == (1, 1, 1)

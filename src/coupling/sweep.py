@@ -30,6 +30,7 @@ from __future__ import annotations
 import csv
 import dataclasses
 import hashlib
+import importlib.util
 import io
 import itertools
 import json
@@ -605,22 +606,26 @@ def run_sweep(
     if progress is None:
         progress = _Counter(len(todo))
     if todo:
-        own = None
-        if client is None:
-            client, own = _cluster_client(workers, scheduler, dashboard=True)
+        own_client = client is None
+        cluster = None
+        if own_client:
+            client, cluster = _cluster_client(workers, scheduler, dashboard=True)
         try:
             if announce is not None:
-                link = getattr(client, "dashboard_link", None)
+                link = getattr(client, "dashboard_link", None) or "none"
+                if cluster is not None and importlib.util.find_spec("bokeh") is None:
+                    link += " (served only with bokeh installed: pip install bokeh)"
                 n = len(client.scheduler_info().get("workers", {}))
                 announce(
                     f"plm sweep: {len(todo)} tasks ({len(tasks) - len(todo)} done before) on "
-                    f"{n} workers at {client.scheduler.address}; dashboard: {link or 'none'}"
+                    f"{n} workers at {client.scheduler.address}; dashboard: {link}"
                 )
             records.update(_submit(client, todo, out_dir, progress))
         finally:
-            if own is not None:
+            if own_client:
                 client.close()
-                own.close()
+            if cluster is not None:
+                cluster.close()
     columns, rows = summary_rows(out_dir, tasks, records)
     summary = os.path.join(out_dir, "summary.csv")
     write_atomically(summary, _csv_text(columns, rows))
