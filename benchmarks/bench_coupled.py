@@ -18,9 +18,10 @@ up, then timed for at least 1 s (0.2 s in ``quick``), best of 3:
   (``overhead``, the relative extra cost; the two timed alternately on the same step count);
 - ``remesh``: one rebuild of the fluid mesh with the mass transfer and the coupled-limit
   update, by a new triangulation (what an inverted triangle costs; at 10^5: target < 0.5 s);
-- ``remesh_flips``: the same after a random motion of ``REPAIR_MOTION`` radii per particle,
-  by edge flips (`geometry.flipped_to_delaunay`, the default repair when no triangle
-  inverted).
+- ``remesh_flips``: the same after a shear band (strain ``REPAIR_SHEAR`` over the middle
+  ``REPAIR_BAND`` of the height, rigid outside: about a tenth of the triangles change), by
+  edge flips
+  (`geometry.flipped_to_delaunay`, the default repair when no triangle inverted).
 
 Record fields: ``kernel``, ``n_particles``, ``threads``, ``scheme``, ``steps``, ``wall_s``,
 ``step_s`` (per step) [s], ``exchange_share`` (exchange over the coupled step),
@@ -58,7 +59,7 @@ PERMEABILITY = 1e-15
 FULL_SIZES, QUICK_SIZES = (10_000, 100_000), (10_000,)
 SCHEMES = {"explicit": fluid.Explicit(), "implicit": fluid.BACKWARD_EULER}
 TARGET_RATIO, TARGET_EXCHANGE, TARGET_REMESH_S, TARGET_OVERHEAD = 1.5, 0.2, 0.5, 0.02
-REPAIR_MOTION = 0.25  # remesh_flips: random motion of each particle, in radii
+REPAIR_SHEAR, REPAIR_BAND = 1.0, 0.1  # remesh_flips: shear strain in a band of this height
 
 
 def build(n_particles: int, scheme: str, seed: int = 0):
@@ -195,10 +196,13 @@ def measure(n: int, scheme: str, threads: int, min_wall: float) -> list[dict]:
         t = time.perf_counter() - t
         recs.append({**base, "kernel": "remesh", "steps": 1, "wall_s": t, "step_s": t,
                      "load_1min": _load_1min(), "other_cpu": float("nan")})  # fmt: skip
-        # the repair by flips after a motion (the last use of this model: it is moved by hand)
-        rng = np.random.default_rng(1)
+        # the repair by flips after a motion (the last use of this model: it is moved by hand,
+        # a shear band: simple shear in the middle REPAIR_BAND of the height, rigid motion
+        # outside; the band's sides are no longer Delaunay, about a tenth of the triangles)
         x = model.particles.position
-        x += rng.uniform(-1, 1, x.shape) * REPAIR_MOTION * RADIUS
+        y = x[:, 1] - x[:, 1].mean()
+        half = 0.5 * REPAIR_BAND * np.ptp(x[:, 1])
+        x[:, 0] += REPAIR_SHEAR * np.clip(y, -half, half)
         remeshes = link.remeshes
         t = time.perf_counter()
         link._remesh(model, flips=True)
