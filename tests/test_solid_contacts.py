@@ -52,13 +52,15 @@ def _assert_gathered_pairwise(model, pi, pj, out):
         zeros[1].copy(),
         np.zeros(n, np.uint8),
     )
-    offsets, entries = _kernels_setup.build_csr(n, pi, pj)
-    contacts = model.contacts._replace(out=out, offsets=offsets, entries=entries)
+    pair_offsets, j_offsets, j_entries = _kernels_setup.build_contact_gather(n, pi, pj)
+    contacts = model.contacts._replace(
+        out=out, pair_offsets=pair_offsets, j_offsets=j_offsets, j_entries=j_entries
+    )
     no_bonds = np.zeros(n + 1, np.int64), np.zeros(0, np.int32)
     bonds = model._bond_arrays()._replace(csr_offsets=no_bonds[0], csr_entries=no_bonds[1])
     dt = 1e-3
     opts = model._options(dt, False)._replace(
-        gravity_x=0.0, gravity_y=0.0, damping=0.0, has_walls=False, has_contacts=False
+        gravity_x=0.0, gravity_y=0.0, damping=0.0, has_walls=False, has_bonds=False
     )
     _kernels.particle_pass(opts, kin, bonds, contacts, model._walls, model._scratch)
     f = np.zeros((n, 2))
@@ -370,17 +372,20 @@ def test_near_wall_flags_change_nothing(monkeypatch):
                 solid.Wall((0.3, 0.0), (0.3, 0.3)),
             ],
         )
-        m.step(3000)
-        return m
+        low = np.inf  # lowest disk centre over the run (the disks bounce on the floor)
+        for _ in range(30):
+            m.step(100)
+            low = min(low, m.particles.position[:, 1].min())
+        return m, low
 
-    a = run(False)
+    a, low = run(False)
     with monkeypatch.context() as patch:
         patch.setattr(solid.LatticeModel, "_update_wall_near", lambda m: m._walls.near.fill(1))
-        b = run(True)
+        b, _ = run(True)
     assert a.counters.verlet_rebuilds > 3  # the disks fell onto the floor: flags renewed
     assert np.count_nonzero(a._walls.near) < a.particles.n  # some disks were skipped
     assert np.all(b._walls.near == 1)
-    assert a.particles.position[:, 1].min() < 0.0101  # they reached the floor
+    assert low < 0.0101  # they reached the floor
     np.testing.assert_array_equal(a.particles.position, b.particles.position)
     np.testing.assert_array_equal(a._walls.shear_force, b._walls.shear_force)
     np.testing.assert_array_equal(a.wall_forces(), b.wall_forces())

@@ -94,7 +94,8 @@ class WallArrays(NamedTuple):
 
     ``start, end (nw, 2)`` current end points [m] (moved by ``velocity (nw, 2)`` [m/s] every
     step), ``active (nw,)`` bool; per disk-wall pair the shear force ``shear_force (n, nw)``
-    [N] and rolling moment ``rolling_moment (n, nw)`` [N m] of the contact law (the disk is i,
+    [N] and rolling moment ``rolling_moment (n, nw)`` [N m; ``(0, nw)`` without rolling
+    resistance] of the contact law (the disk is i,
     the wall j), and, with energy tracking, ``previous_force (n, nw, 3)``: the total shear
     force [N], the normal dashpot force [N] and the power of the wall force on the wall's
     motion ``F . v_wall`` [W] at the last pass (``(0, nw, 3)`` without energy tracking: the
@@ -169,7 +170,9 @@ class StepOptions(NamedTuple):
     """Scalar options of a pass.
 
     Step ``dt`` [s], gravity [m/s^2], local damping [-], squared displacement that triggers a
-    Verlet rebuild [m^2], and the switches.
+    Verlet rebuild [m^2], and the switches. ``has_bonds`` and ``has_external`` (any external
+    force or torque not zero) let the passes skip arrays that hold nothing: each read of a
+    per-particle or per-pair array costs memory traffic in every step.
     """
 
     dt: float
@@ -184,6 +187,8 @@ class StepOptions(NamedTuple):
     has_contacts: bool
     has_walls: bool
     initial_step: bool
+    has_bonds: bool
+    has_external: bool
 
 
 def new_ledger() -> Ledger:
@@ -426,8 +431,9 @@ def _particle_block(blk, opts, kin, bonds, contacts, walls, scratch):
     out = scratch.bond_out
     csr_offsets = bonds.csr_offsets
     csr_entries = bonds.csr_entries
-    c_offsets = contacts.offsets
-    c_entries = contacts.entries
+    pair_offsets = contacts.pair_offsets
+    j_offsets = contacts.j_offsets
+    j_entries = contacts.j_entries
     c_out = contacts.out
     wall_out = walls.out
     x_ref = contacts.reference_position
@@ -438,39 +444,46 @@ def _particle_block(blk, opts, kin, bonds, contacts, walls, scratch):
     d_next = 0.0
     e_kin = 0.0
     disp2 = 0.0
+    has_bonds = opts.has_bonds
+    has_external = opts.has_external
     for p in range(blk * BLOCK, min(n, (blk + 1) * BLOCK)):
         mp = mass[p]
+        dt_m = dt / mp
         fx = 0.0
         fy = 0.0
         tq = 0.0
-        for k in range(csr_offsets[p], csr_offsets[p + 1]):
-            e = csr_entries[k]
-            if e >= 0:
-                fx += out[e, 0]
-                fy += out[e, 1]
-                tq += out[e, 2]
-            else:
-                b = -e - 1
-                fx -= out[b, 0]
-                fy -= out[b, 1]
-                tq += out[b, 3]
-        for k in range(c_offsets[p], c_offsets[p + 1]):
-            e = c_entries[k]
-            if e >= 0:
-                fx += c_out[e, 0]
-                fy += c_out[e, 1]
-                tq += c_out[e, 2]
-            else:
-                b = -e - 1
-                fx -= c_out[b, 0]
-                fy -= c_out[b, 1]
-                tq += c_out[b, 3]
+        if has_bonds:
+            for k in range(csr_offsets[p], csr_offsets[p + 1]):
+                e = csr_entries[k]
+                if e >= 0:
+                    fx += out[e, 0]
+                    fy += out[e, 1]
+                    tq += out[e, 2]
+                else:
+                    b = -e - 1
+                    fx -= out[b, 0]
+                    fy -= out[b, 1]
+                    tq += out[b, 3]
+        if track_disp:
+            # contacts: p's rows as j (scattered, through the gather), then as i (contiguous)
+            for k in range(j_offsets[p], j_offsets[p + 1]):
+                c = j_entries[k]
+                fx -= c_out[c, 0]
+                fy -= c_out[c, 1]
+                tq += c_out[c, 3]
+            for c in range(pair_offsets[p], pair_offsets[p + 1]):
+                fx += c_out[c, 0]
+                fy += c_out[c, 1]
+                tq += c_out[c, 2]
         if has_walls:
             fx += wall_out[p, 0]
             fy += wall_out[p, 1]
             tq += wall_out[p, 2]
-        ext_x = external_force[p, 0] + mp * gravity_x
-        ext_y = external_force[p, 1] + mp * gravity_y
+        ext_x = mp * gravity_x
+        ext_y = mp * gravity_y
+        if has_external:
+            ext_x += external_force[p, 0]
+            ext_y += external_force[p, 1]
         fx += ext_x
         fy += ext_y
         cons = constraint[p]
@@ -487,8 +500,8 @@ def _particle_block(blk, opts, kin, bonds, contacts, walls, scratch):
                 fd = -damping * abs(fx) * (1.0 if vx0 > 0.0 else -1.0)
                 fx += fd
                 d_now -= 0.5 * fd * vx0 * dt
-                d_next -= 0.5 * fd * (vx0 + dt * fx / mp) * dt
-            vx1 = vx0 + dt * fx / mp
+                d_next -= 0.5 * fd * (vx0 + fx * dt_m) * dt
+            vx1 = vx0 + fx * dt_m
         if cons & 2:
             gy = ext_y - fy
             vy1 = vy0
@@ -498,8 +511,8 @@ def _particle_block(blk, opts, kin, bonds, contacts, walls, scratch):
                 fd = -damping * abs(fy) * (1.0 if vy0 > 0.0 else -1.0)
                 fy += fd
                 d_now -= 0.5 * fd * vy0 * dt
-                d_next -= 0.5 * fd * (vy0 + dt * fy / mp) * dt
-            vy1 = vy0 + dt * fy / mp
+                d_next -= 0.5 * fd * (vy0 + fy * dt_m) * dt
+            vy1 = vy0 + fy * dt_m
         w_now += 0.5 * (gx * vx0 + gy * vy0) * dt
         w_next += 0.5 * (gx * vx1 + gy * vy1) * dt
         velocity[p, 0] = vx1
@@ -513,7 +526,7 @@ def _particle_block(blk, opts, kin, bonds, contacts, walls, scratch):
         if want_kinetic:
             e_kin += 0.5 * mp * (vx0 * vx1 + vy0 * vy1)
         if opts.rotation:
-            ext_t = external_torque[p]
+            ext_t = external_torque[p] if has_external else 0.0
             tq += ext_t
             w0 = spin[p]
             if cons & 4:
@@ -649,7 +662,10 @@ def _pair_velocity(position, velocity, spin, radius, i, j, rotation):
     return gx * nx + gy * ny, gx * sx + gy * sy, dw
 
 
-@njit(cache=True)
+# FMA contraction and reciprocal division in the contact law: 10-20 % of the contact pass in
+# same-process comparisons; the same compiled code runs on every thread, so results stay
+# bitwise independent of the thread count.
+@njit(cache=True, fastmath={"contract", "arcp"})
 def _contact_block(blk, opts, kin, contacts, bond_state, law):
     dt = opts.dt
     track = opts.track_energy
@@ -659,6 +675,7 @@ def _contact_block(blk, opts, kin, contacts, bond_state, law):
     radius = kin.radius
     c_fs = contacts.shear_force
     c_mr = contacts.rolling_moment
+    rolling = law.k_roll > 0.0  # without rolling resistance c_mr is empty
     c_prev = contacts.previous_force
     c_out = contacts.out
     c_i = contacts.i
@@ -668,27 +685,33 @@ def _contact_block(blk, opts, kin, contacts, bond_state, law):
     inv_k_roll = law.inv_k_roll
     nc = c_i.shape[0]
     e_diss = 0.0
+    has_bonds = opts.has_bonds
     for c in range(blk * BLOCK, min(nc, (blk + 1) * BLOCK)):
-        b = c_bond[c]
         i = c_i[c]
         j = c_j[c]
         dx = position[j, 0] - position[i, 0]
         dy = position[j, 1] - position[i, 1]
         d2 = dx * dx + dy * dy
         rsum = radius[i] + radius[j]
-        if (b >= 0 and bond_state[b] != SEPARATED) or d2 >= rsum * rsum:
-            if track and (c_prev[c, 0] != 0.0 or c_prev[c, 1] != 0.0 or c_mr[c] != 0.0):
+        held = False
+        if has_bonds:  # without bonds the bond column is not read at all
+            b = c_bond[c]
+            held = b >= 0 and bond_state[b] != SEPARATED
+        if held or d2 >= rsum * rsum:
+            mr0 = c_mr[c] if rolling else 0.0
+            if track and (c_prev[c, 0] != 0.0 or c_prev[c, 1] != 0.0 or mr0 != 0.0):
                 # the forces of the last pass still act for half of this interval (see
                 # `contact_law`): the second half of their work is dissipated here
                 gn, gs, dw = _pair_velocity(position, velocity, spin, radius, i, j, opts.rotation)
-                e_diss += 0.5 * (c_prev[c, 1] * gn + c_prev[c, 0] * gs + c_mr[c] * dw) * dt
+                e_diss += 0.5 * (c_prev[c, 1] * gn + c_prev[c, 0] * gs + mr0 * dw) * dt
             if track:
                 # stored shear and rolling energy lost on opening
-                e_diss += 0.5 * (c_fs[c] * c_fs[c] * inv_ks + c_mr[c] * c_mr[c] * inv_k_roll)
+                e_diss += 0.5 * (c_fs[c] * c_fs[c] * inv_ks + mr0 * mr0 * inv_k_roll)
                 c_prev[c, 0] = 0.0
                 c_prev[c, 1] = 0.0
             c_fs[c] = 0.0
-            c_mr[c] = 0.0
+            if rolling:
+                c_mr[c] = 0.0
             c_out[c, 0] = 0.0
             c_out[c, 1] = 0.0
             c_out[c, 2] = 0.0
@@ -720,14 +743,16 @@ def _contact_block(blk, opts, kin, contacts, bond_state, law):
             fs_tot_old = c_prev[c, 0]
             fn_visc_old = c_prev[c, 1]
         fn, fs_tot, mr, fs, fn_visc, e = contact_law(
-            rsum - d, gn, gs, dw, c_fs[c], c_mr[c], r_eff, dt, law, track, fs_tot_old, fn_visc_old
-        )
+            rsum - d, gn, gs, dw, c_fs[c], c_mr[c] if rolling else 0.0, r_eff, dt, law, track,
+            fs_tot_old, fn_visc_old,
+        )  # fmt: skip
         if track:
             e_diss += e
             c_prev[c, 0] = fs_tot
             c_prev[c, 1] = fn_visc
         c_fs[c] = fs
-        c_mr[c] = mr
+        if rolling:
+            c_mr[c] = mr
         c_out[c, 0] = fn * nx + fs_tot * sx
         c_out[c, 1] = fn * ny + fs_tot * sy
         c_out[c, 2] = ai * fs_tot + mr
@@ -763,6 +788,7 @@ def _wall_block(blk, opts, kin, walls, law):
     wall_velocity = walls.velocity
     wall_fs = walls.shear_force
     wall_mr = walls.rolling_moment
+    rolling = law.k_roll > 0.0  # without rolling resistance wall_mr is empty
     wall_prev = walls.previous_force
     track = opts.track_energy
     wall_out = walls.out
@@ -793,7 +819,8 @@ def _wall_block(blk, opts, kin, walls, law):
         for w in range(nw):
             if not active[w]:
                 wall_fs[p, w] = 0.0
-                wall_mr[p, w] = 0.0
+                if rolling:
+                    wall_mr[p, w] = 0.0
                 if track:
                     wall_prev[p, w, 0] = 0.0
                     wall_prev[p, w, 1] = 0.0
@@ -803,7 +830,7 @@ def _wall_block(blk, opts, kin, walls, law):
             # touched the wall at the last pass is looked at: its force's work is not done)
             if (
                 wall_fs[p, w] == 0.0
-                and wall_mr[p, w] == 0.0
+                and (not rolling or wall_mr[p, w] == 0.0)
                 and (
                     not track
                     or (
@@ -853,7 +880,7 @@ def _wall_block(blk, opts, kin, walls, law):
                             * (
                                 wall_prev[p, w, 1] * gn
                                 + wall_prev[p, w, 0] * gs
-                                + wall_mr[p, w] * dw
+                                + (wall_mr[p, w] * dw if rolling else 0.0)
                             )
                             * dt
                         )
@@ -861,13 +888,14 @@ def _wall_block(blk, opts, kin, walls, law):
                     # stored shear and rolling energy lost on opening
                     e_diss += 0.5 * (
                         wall_fs[p, w] * wall_fs[p, w] * inv_ks
-                        + wall_mr[p, w] * wall_mr[p, w] * inv_k_roll
+                        + (wall_mr[p, w] * wall_mr[p, w] * inv_k_roll if rolling else 0.0)
                     )
                     wall_prev[p, w, 0] = 0.0
                     wall_prev[p, w, 1] = 0.0
                     wall_prev[p, w, 2] = 0.0
                 wall_fs[p, w] = 0.0
-                wall_mr[p, w] = 0.0
+                if rolling:
+                    wall_mr[p, w] = 0.0
                 continue
             dist = np.sqrt(dist2)
             # the disk is i, the wall j: n from the centre to the contact point, s = (-n_y, n_x)
@@ -890,11 +918,13 @@ def _wall_block(blk, opts, kin, walls, law):
                 fs_tot_old = wall_prev[p, w, 0]
                 fn_visc_old = wall_prev[p, w, 1]
             fn, fs_tot, mr, fs, fn_visc, e = contact_law(
-                r - dist, gn, gs, dw, wall_fs[p, w], wall_mr[p, w], r, dt, law, track,
+                r - dist, gn, gs, dw, wall_fs[p, w], wall_mr[p, w] if rolling else 0.0, r, dt,
+                law, track,
                 fs_tot_old, fn_visc_old,
             )  # fmt: skip
             wall_fs[p, w] = fs
-            wall_mr[p, w] = mr
+            if rolling:
+                wall_mr[p, w] = mr
             wfx = fn * nx + fs_tot * sx
             wfy = fn * ny + fs_tot * sy
             if track:
@@ -992,7 +1022,7 @@ def vanishing_wall_books(opts, kin, walls, law, w):
         gs = -gx * ny + gy * nx
         delta = r - dist
         fs = wall_fs[p, w]
-        mr = wall_mr[p, w]
+        mr = wall_mr[p, w] if law.k_roll > 0.0 else 0.0
         fn = -law.kn * delta + wall_prev[p, w, 1]
         stored = 0.5 * (law.kn * delta * delta + fs * fs * law.inv_ks + mr * mr * law.inv_k_roll)
         e_diss += stored - 0.5 * (fn * gn + wall_prev[p, w, 0] * gs + mr * dw) * dt

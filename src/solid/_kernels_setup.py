@@ -1,9 +1,10 @@
 """Numba kernels of the solid called only from Python (private, array-only).
 
-The CSR gather of bonds and contacts (`build_csr`), the contact broad phase (cell lists and
-`build_pairs`), the transfer of contact history between Verlet lists (`transfer_history`), and
-the near-wall flags (`near_walls`). Nothing here is called by `_kernels.advance`, so these may
-live in their own file (numba's cache checks only the file of the function it compiled).
+The CSR gather of bonds (`build_csr`) and of contacts (`build_contact_gather`), the contact
+broad phase (cell lists and `build_pairs`), the transfer of contact history between Verlet
+lists (`transfer_history`), and the near-wall flags (`near_walls`). Nothing here is called by
+`_kernels.advance`, so these may live in their own file (numba's cache checks only the file of
+the function it compiled).
 """
 
 from __future__ import annotations
@@ -35,6 +36,32 @@ def build_csr(n_particles, bond_i, bond_j):
         fill[j] += 1
     # Bonds were visited in increasing b, so each particle's entries are ordered by bond index.
     return offsets, entries
+
+
+@njit(cache=True)
+def build_contact_gather(n_particles, pair_i, pair_j):
+    """Offsets of the contact pairs by ``i`` and the gather of their rows by ``j``.
+
+    Returns ``(pair_offsets, j_offsets, j_entries)``: ``pair_offsets[p]:pair_offsets[p + 1]``
+    are the pairs whose ``i`` is p (pairs sorted by i: a contiguous range of rows), and
+    ``j_entries[j_offsets[p]:j_offsets[p + 1]]`` the pairs whose ``j`` is p, in increasing
+    order (deterministic gather).
+    """
+    npairs = pair_i.shape[0]
+    i_counts = np.zeros(n_particles + 1, dtype=np.int64)
+    j_counts = np.zeros(n_particles + 1, dtype=np.int64)
+    for c in range(npairs):
+        i_counts[pair_i[c] + 1] += 1
+        j_counts[pair_j[c] + 1] += 1
+    pair_offsets = np.cumsum(i_counts)
+    j_offsets = np.cumsum(j_counts)
+    fill = j_offsets[:-1].copy()
+    j_entries = np.empty(npairs, dtype=np.int32)
+    for c in range(npairs):
+        j = pair_j[c]
+        j_entries[fill[j]] = c
+        fill[j] += 1
+    return pair_offsets, j_offsets, j_entries
 
 
 @njit(cache=True)
@@ -178,13 +205,15 @@ def transfer_history(
             a += 1
         if a < no and old_i[a] == new_i[c] and old_j[a] == new_j[c]:
             new_fs[c] = old_fs[a]
-            new_mr[c] = old_mr[a]
+            if new_mr.shape[0]:  # empty without rolling resistance
+                new_mr[c] = old_mr[a]
             if with_prev:
                 new_prev[c, 0] = old_prev[a, 0]
                 new_prev[c, 1] = old_prev[a, 1]
         else:
             new_fs[c] = 0.0
-            new_mr[c] = 0.0
+            if new_mr.shape[0]:
+                new_mr[c] = 0.0
             if with_prev:
                 new_prev[c, 0] = 0.0
                 new_prev[c, 1] = 0.0

@@ -183,9 +183,12 @@ class ContactState(NamedTuple):
     """Verlet list and per-contact history (structure of arrays, ``n_contacts`` pairs).
 
     ``i, j`` (i < j, sorted), ``bond`` (bond index of the pair or -1), ``shear_force`` [N] and
-    ``rolling_moment`` [N m] histories (contact-law signs: the force of j on i),
-    ``out (n_contacts, 4)`` (Fx, Fy, torque_i, torque_j) of the force on i [N, N m], the CSR
-    gather ``offsets, entries`` (as for bonds), ``reference_position`` (positions at the last
+    ``rolling_moment`` [N m] histories (contact-law signs: the force of j on i; the rolling
+    moment is empty, ``(0,)``, for a law without rolling resistance),
+    ``out (n_contacts, 4)`` (Fx, Fy, torque_i, torque_j) of the force on i [N, N m], the
+    gather: ``pair_offsets[p]:pair_offsets[p + 1]`` the rows of the pairs whose ``i`` is p (a
+    contiguous range, the list being sorted by i) and ``j_entries[j_offsets[p]:j_offsets[p +
+    1]]`` those whose ``j`` is p, in increasing order; ``reference_position`` (positions at the last
     rebuild) [m], ``energy_blocks`` (dissipation per block) [J] and, with energy tracking,
     ``previous_force (n_contacts, 2)``: the total shear force and the normal dashpot force [N]
     of the last pass, whose work over the next half step is booked in the next step
@@ -199,8 +202,9 @@ class ContactState(NamedTuple):
     shear_force: np.ndarray
     rolling_moment: np.ndarray
     out: np.ndarray
-    offsets: np.ndarray
-    entries: np.ndarray
+    pair_offsets: np.ndarray
+    j_offsets: np.ndarray
+    j_entries: np.ndarray
     reference_position: np.ndarray
     energy_blocks: np.ndarray
     previous_force: np.ndarray
@@ -220,8 +224,9 @@ class ContactState(NamedTuple):
             shear_force=np.zeros(0),
             rolling_moment=np.zeros(0),
             out=np.zeros((0, 4)),
-            offsets=np.zeros(n_particles + 1, np.int64),
-            entries=np.zeros(0, np.int32),
+            pair_offsets=np.zeros(n_particles + 1, np.int64),
+            j_offsets=np.zeros(n_particles + 1, np.int64),
+            j_entries=np.zeros(0, np.int32),
             reference_position=np.zeros((1, 2)),
             energy_blocks=np.zeros((1, 1)),
             previous_force=np.zeros((0, 2)),
@@ -236,10 +241,12 @@ class ContactState(NamedTuple):
         bonds,
         previous: ContactState | None,
         track_energy: bool = False,
+        rolling: bool = True,
     ) -> ContactState:
         """Verlet list of pairs with gap < ``skin`` [m]; history copied from ``previous``.
 
-        ``track_energy`` keeps ``previous_force`` (the energy books need it).
+        ``track_energy`` keeps ``previous_force`` (the energy books need it); without
+        ``rolling`` (a law without rolling resistance) ``rolling_moment`` is empty.
         """
         n = position.shape[0]
         if n == 0:  # an emptied model (everything removed) has no pairs
@@ -247,7 +254,7 @@ class ContactState(NamedTuple):
         bond_start = np.searchsorted(bonds.i, np.arange(n + 1)).astype(np.int64)
         pi, pj, pb = _kernels_setup.build_pairs(position, radius, float(skin), bond_start, bonds.j)
         fs = np.zeros(pi.size)
-        mr = np.zeros(pi.size)
+        mr = np.zeros(pi.size if rolling else 0)
         prev = np.zeros((pi.size if track_energy else 0, 2))
         if previous is not None and previous.n:
             old = previous
@@ -260,7 +267,7 @@ class ContactState(NamedTuple):
 
     @classmethod
     def _assembled(cls, n, pi, pj, pb, fs, mr, out, reference_position, prev) -> ContactState:
-        offsets, entries = _kernels_setup.build_csr(n, pi, pj)
+        pair_offsets, j_offsets, j_entries = _kernels_setup.build_contact_gather(n, pi, pj)
         return cls(
             i=pi,
             j=pj,
@@ -268,8 +275,9 @@ class ContactState(NamedTuple):
             shear_force=fs,
             rolling_moment=mr,
             out=out,
-            offsets=offsets,
-            entries=entries,
+            pair_offsets=pair_offsets,
+            j_offsets=j_offsets,
+            j_entries=j_entries,
             reference_position=reference_position,
             energy_blocks=np.zeros((max(1, -(-pi.size // _kernels.BLOCK)), 1)),
             previous_force=prev,
@@ -316,7 +324,7 @@ class ContactState(NamedTuple):
             hi[key].astype(np.int32),
             bond.astype(np.int64),
             self.shear_force[rows].copy(),
-            self.rolling_moment[rows] * sign,
+            self.rolling_moment[rows] * sign if self.rolling_moment.size else self.rolling_moment,
             out,
             ref,
             # the shear and normal forces keep their values on a swap (as the shear force)

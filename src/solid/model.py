@@ -370,7 +370,9 @@ class LatticeModel:
         self._skin = float(skin)
         self._c_params = (contact_law or ContactLaw(1.0, 0.0)).params()
         self._w_params = (wall_law or contact_law or ContactLaw(1.0, 0.0)).params()
-        self._walls = _new_walls(walls, particles.n, self.time, self._track_energy)
+        self._walls = _new_walls(
+            walls, particles.n, self.time, self._track_energy, self._w_params.k_roll > 0.0
+        )
         self._extra_omega2 = None
         self._verlet_rebuilds = 0
         self._verlet_seconds = 0.0
@@ -833,7 +835,7 @@ class LatticeModel:
                 self._primed = False  # wall forces at this time must drop out
 
     def _options(self, dt: float, parallel: bool) -> _kernels.StepOptions:
-        g = self._gravity
+        g, p = self._gravity, self.particles
         return _kernels.StepOptions(
             dt=float(dt),
             gravity_x=float(g[0]),
@@ -847,6 +849,8 @@ class LatticeModel:
             has_contacts=self._contact_law is not None,
             has_walls=bool(self._walls_list),
             initial_step=self.step_count == 0,
+            has_bonds=self.bonds.n > 0,
+            has_external=bool(p.external_force.any() or p.external_torque.any()),
         )
 
     def _kinematics(self) -> _kernels.Kinematics:
@@ -919,7 +923,13 @@ class LatticeModel:
         t0 = _time.perf_counter()
         p = self.particles
         c = ContactState.build(
-            p.position, p.radius, self._skin, self.bonds, self.contacts, self._track_energy
+            p.position,
+            p.radius,
+            self._skin,
+            self.bonds,
+            self.contacts,
+            self._track_energy,
+            rolling=self._c_params.k_roll > 0.0,
         )
         opts = self._options(0.0, self._use_parallel())
         kin = self._kinematics()
@@ -1370,7 +1380,11 @@ class LatticeModel:
         if w.shear_force.shape[0]:
             self._walls = w._replace(
                 shear_force=w.shear_force[old_of_new].copy(),
-                rolling_moment=w.rolling_moment[old_of_new].copy(),
+                rolling_moment=(
+                    w.rolling_moment[old_of_new].copy()
+                    if w.rolling_moment.shape[0]
+                    else w.rolling_moment
+                ),
                 previous_force=(
                     w.previous_force[old_of_new].copy()
                     if w.previous_force.shape[0]
@@ -1385,7 +1399,9 @@ class LatticeModel:
         self._intact_at_check = int(np.count_nonzero(self.bonds.state == INTACT))
 
 
-def _new_walls(walls, n: int, time: float, track_energy: bool) -> _kernels.WallArrays:
+def _new_walls(
+    walls, n: int, time: float, track_energy: bool, rolling: bool
+) -> _kernels.WallArrays:
     nw = len(walls)
     npb = max(1, -(-n // _kernels.BLOCK))
     return _kernels.WallArrays(
@@ -1394,7 +1410,7 @@ def _new_walls(walls, n: int, time: float, track_energy: bool) -> _kernels.WallA
         velocity=np.array([w.velocity for w in walls], dtype=float).reshape(nw, 2),
         active=np.array([w.remove_at > time for w in walls], dtype=bool),
         shear_force=np.zeros((n if nw else 0, nw)),
-        rolling_moment=np.zeros((n if nw else 0, nw)),
+        rolling_moment=np.zeros((n if nw and rolling else 0, nw)),  # empty without rolling
         out=np.zeros((n if nw else 1, 3)),
         near=np.ones(n if nw else 1, dtype=np.uint8),
         energy_blocks=np.zeros((npb, 2)),
