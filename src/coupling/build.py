@@ -95,6 +95,14 @@ class BuiltScene:
         return f
 
 
+def _selected(region, x: np.ndarray, path: str, what: str) -> np.ndarray:
+    """Indices of the points ``x`` (particles or mesh nodes) in ``region``; none is an error."""
+    idx = region.select(x)
+    if idx.size == 0:
+        raise SceneError(path, f"selects no {what}: {sc._describe(region)}")
+    return idx
+
+
 def _packing(pk, seed: int) -> geometry.Packing:
     if isinstance(pk, sc.RandomPacking):
         p = geometry.random_packing(pk.width, pk.height, pk.radius_min, pk.radius_max, seed=seed)
@@ -269,11 +277,7 @@ def build_scene(scene: sc.Scene) -> BuiltScene:
     x = model.particles.position
     loads = []
     for k, b in enumerate(scene.boundary):
-        idx = b.region.select(x)
-        if idx.size == 0:
-            raise SceneError(
-                f"boundary[{k}].region", f"selects no particle: {sc._describe(b.region)}"
-            )
+        idx = _selected(b.region, x, f"boundary[{k}].region", "particle")
         load = SolidLoad(idx, b.hold, b.velocity, b.force, b.scale)
         if b.hold is not None:
             v = np.asarray(b.velocity) * load.factor(0.0)
@@ -337,11 +341,7 @@ def _pore_fluid(scene: sc.Scene, x: np.ndarray, joint_aperture):
     )
     pressure_bcs, inflow_bcs = [], []
     for k, b in enumerate(f.boundary):
-        idx = b.region.select(x)
-        if idx.size == 0:
-            raise SceneError(
-                f"fluid.boundary[{k}].region", f"selects no node: {sc._describe(b.region)}"
-            )
+        idx = _selected(b.region, x, f"fluid.boundary[{k}].region", "node")
         if b.pressure is not None:
             pressure_bcs.append(fl.PressureBC(idx, _time_function(b.pressure)))
         else:
@@ -399,11 +399,7 @@ def _blast(scene: sc.Scene, x: np.ndarray, joint_aperture):
     )
     vents = []
     for k, v in enumerate(spec.vent):
-        idx = v.region.select(x)
-        if idx.size == 0:
-            raise SceneError(
-                f"blast.vent[{k}].region", f"selects no node: {sc._describe(v.region)}"
-            )
+        idx = _selected(v.region, x, f"blast.vent[{k}].region", "node")
         vents.append(fl.PressureBC(idx, spec.ambient_pressure))
     pore = PoreFluid(
         fluid=bl.products_gas(explosive, spec.viscosity),

@@ -522,33 +522,18 @@ def plot_fragmentation(report: FragmentationReport, path: str, measure: str = "d
         lo = min(lo, float(report.kuz_ram.size_at(0.01)))
         hi = max(hi, float(report.kuz_ram.size_at(0.99)))
     xs = np.geomspace(lo, hi, 400)
-    if a.rosin_rammler is not None:
-        f = a.rosin_rammler
-        ax.plot(
-            xs,
-            f.passing(xs),
-            "-",
-            color="tab:blue",
-            label=f"Rosin-Rammler: x50 {fmt(f.x50)}, n {f.n:.2f}, R² {f.r_squared:.3f}",
-        )
-    if a.swebrec is not None:
-        f = a.swebrec
-        ax.plot(
-            xs,
-            f.passing(xs),
-            "--",
-            color="tab:green",
-            label=f"Swebrec: x50 {fmt(f.x50)}, b {f.b:.2f}, R² {f.r_squared:.3f}",
-        )
-    if report.kuz_ram is not None:
-        k = report.kuz_ram
-        ax.plot(
-            xs,
-            k.passing(xs),
-            "-.",
-            color="tab:red",
-            label=f"Kuz-Ram: x50 {fmt(k.x50)}, x80 {fmt(k.x80)}, n {k.n:.2f}",
-        )
+    curves = []  # (curve, line style, colour, label) of the fits and the prediction
+    if (f := a.rosin_rammler) is not None:
+        label = f"Rosin-Rammler: x50 {fmt(f.x50)}, n {f.n:.2f}, R² {f.r_squared:.3f}"
+        curves.append((f, "-", "tab:blue", label))
+    if (f := a.swebrec) is not None:
+        label = f"Swebrec: x50 {fmt(f.x50)}, b {f.b:.2f}, R² {f.r_squared:.3f}"
+        curves.append((f, "--", "tab:green", label))
+    if (k := report.kuz_ram) is not None:
+        label = f"Kuz-Ram: x50 {fmt(k.x50)}, x80 {fmt(k.x80)}, n {k.n:.2f}"
+        curves.append((k, "-.", "tab:red", label))
+    for curve, style, colour, label in curves:
+        ax.plot(xs, curve.passing(xs), style, color=colour, label=label)
     if np.isfinite(a.resolution_limit):
         ax.axvline(a.resolution_limit, color="0.3", ls=":", lw=1.2)
         ax.text(
