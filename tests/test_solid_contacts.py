@@ -137,7 +137,10 @@ def test_contact_forces_equal_opposite_capped_and_only_on_overlap(seed, phi, zet
     assert np.all(np.abs(fs) <= cap * (1 + 1e-12) + 1e-12 * scale)
     roll = np.abs(c.rolling_moment)
     r_eff = rad[c.i] * rad[c.j] / (rad[c.i] + rad[c.j])
-    roll_cap = 0.1 * r_eff * law.normal_stiffness * np.maximum(delta, 0)
+    # the overlap r_i + r_j - d loses the digits of d (0.02 m) it cancels: the kernel's and
+    # this test's overlaps differ by a few ulp of d (the kernel contracts to FMA)
+    delta_hi = np.maximum(delta + 8 * np.finfo(float).eps * d, 0)
+    roll_cap = 0.1 * r_eff * law.normal_stiffness * delta_hi
     assert np.all(roll <= roll_cap * (1 + 1e-12) + 1e-300)
 
 

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from particle_lattice import geometry, solid
+from particle_lattice import solid
 
 from . import _dynamics as dyn
 
@@ -40,27 +40,30 @@ def no_bonds() -> tuple[solid.Bonds, solid.BondClassTable]:
     return bonds, solid.BondClassTable.from_classes([solid.BondClass(1.0, 1.0)])
 
 
-def random_disc(n_diameters: float, flat_deg: float = 10.0, seed: int = 1) -> geometry.Packing:
-    """A disc of diameter ``D = n_diameters * 2 RADIUS`` cut from a random packing.
+def lab_rock(packing: str = "triangular", seed: int = 1):
+    """The rock as a `coupling.labtests.Rock` (micro parameters of `rock`).
 
-    The packing is `geometry.random_packing` with radii 0.8-1.2 ``RADIUS`` over a square of side
-    ``D + 4 RADIUS``, centred on its mean position; disks whose whole area lies inside the circle
-    of diameter ``D`` are kept, and the top and bottom are flattened to loading flats at
-    ``|y| <= (D/2) cos(flat_deg)`` (a flattened Brazilian disc: the load spreads over a few
-    particles instead of one). Centre at the origin.
+    ``packing`` ``"triangular"`` (disks of radius ``RADIUS``) or ``"random"`` (radii 0.8-1.2
+    ``RADIUS``, bonds within `geometry.random_packing.RECOMMENDED_BOND_GAP`); contacts with the
+    bond ``Kn, Ks`` and 30 deg.
     """
-    from particle_lattice.geometry.random_packing import random_packing
+    from particle_lattice.coupling import labtests
+    from particle_lattice.coupling import scene as sc
 
-    diameter = n_diameters * 2.0 * RADIUS
-    side = diameter + 4.0 * RADIUS
-    pk = random_packing(side, side, 0.8 * RADIUS, 1.2 * RADIUS, seed=seed)
-    pos = pk.position - pk.position.mean(axis=0)
-    r = pk.radius
-    half = 0.5 * diameter
-    keep = (np.hypot(pos[:, 0], pos[:, 1]) <= half - r) & (
-        np.abs(pos[:, 1]) <= half * np.cos(np.radians(flat_deg)) - r
-    )
-    return geometry.Packing(pos[keep], r[keep])
+    mp = rock()
+    phi = float(np.degrees(np.arctan(mp.tan_friction)))
+    material = sc.MicroMaterial(
+        normal_stiffness=mp.kn, shear_stiffness=mp.ks, rotational_stiffness=mp.kr,
+        density=mp.particle_density, tensile_force=mp.tensile_force,
+        cohesion_force=mp.cohesion_force, friction_angle=phi,
+    )  # fmt: skip
+    if packing == "random":
+        pk = sc.RandomPacking(width=1.0, height=1.0, radius_min=0.8 * RADIUS,
+                              radius_max=1.2 * RADIUS)  # fmt: skip
+    else:
+        pk = sc.LatticePacking(kind="triangular", radius=RADIUS, nx=2, ny=2)
+    contacts = sc.Contacts(normal_stiffness=mp.kn, shear_stiffness=mp.ks, friction_angle=30.0)
+    return labtests.Rock(material, pk, None, contacts, THICKNESS, seed)
 
 
 def wall_force(model, k: int) -> np.ndarray:

@@ -163,6 +163,56 @@ def _bulk_class(mat, pk, thickness: float, radius: np.ndarray):
     return bond, density, m_red
 
 
+def grain_classes(pk: geometry.Packing, pairs: np.ndarray, bulk, grains, seed: int):
+    """Bond pairs and classes of the bulk material with optional grains.
+
+    ``bulk`` is the bulk `solid.BondClass`; ``grains`` a `coupling.scene.Grains` table or
+    ``None``. Returns ``(pairs, bond_class (nb,) uint8, classes, names, grain (n,) int64)``:
+    without grains every pair is class 0 (``"bulk"``) and ``grain`` is -1; with grains the
+    seeds are ``count`` (or ``n / particles_per_grain``) disks drawn with ``seed``, the
+    inter-grain bonds are dropped (``inter_grain = "none"``) or class 1 (``"inter_grain"``, the
+    bulk class with its strengths times ``inter_grain_strength``).
+    """
+    classes, names = [bulk], ["bulk"]
+    grain = np.full(pk.n, -1, dtype=np.int64)
+    bond_class = np.zeros(pairs.shape[0], dtype=np.uint8)
+    g = grains
+    if g is None:
+        return pairs, bond_class, classes, names, grain
+    n_seeds = g.count if g.count is not None else max(1, round(pk.n / g.particles_per_grain))
+    grain = geometry.grow_grains(pk, pairs, n_seeds, seed=seed, convexity=g.convexity)
+    grain = np.asarray(grain, dtype=np.int64)
+    if g.inter_grain == "none":
+        pairs = geometry.drop_inter_grain_bonds(pairs, grain)
+        bond_class = np.zeros(pairs.shape[0], dtype=np.uint8)
+    else:
+        bond_class = geometry.classify_bonds(pairs, grain)
+        f = g.inter_grain_strength
+        classes.append(
+            replace(
+                bulk,
+                tensile_force=bulk.tensile_force * f if f > 0 else 0.0,
+                cohesion_force=bulk.cohesion_force * f if f > 0 else 0.0,
+            )
+        )
+        names.append("inter_grain")
+    return pairs, bond_class, classes, names, grain
+
+
+def contact_law(c, bulk, m_red: float) -> solid.ContactLaw:
+    """The `solid.ContactLaw` of a `coupling.scene.Contacts` table.
+
+    ``kn`` defaults to the bulk bonds' ``Kn``, ``ks`` to ``kn / 2``; the normal viscosity gives
+    the table's restitution for the reduced mass ``m_red`` [kg] of two mean disks.
+    """
+    kn = c.normal_stiffness if c.normal_stiffness is not None else bulk.normal_stiffness
+    ks = c.shear_stiffness if c.shear_stiffness is not None else 0.5 * kn
+    return solid.ContactLaw.with_restitution(
+        kn, ks, c.friction_angle, c.restitution, m_red,
+        rolling_stiffness=c.rolling_stiffness, rolling_friction=c.rolling_friction,
+    )  # fmt: skip
+
+
 def build_scene(scene: sc.Scene) -> BuiltScene:
     """Build a validated scene into a `BuiltScene` (see the module docstring).
 
@@ -183,29 +233,9 @@ def build_scene(scene: sc.Scene) -> BuiltScene:
     pk = pk.subset(order)
     pairs = geometry.find_bonds(pk, scene.packing.bond_gap)
     bulk, density, m_red = _bulk_class(scene.material, scene.packing, info.thickness, pk.radius)
-    classes = [bulk]
-    names = ["bulk"]
-    grain = np.full(pk.n, -1, dtype=np.int64)
-    bond_class = np.zeros(pairs.shape[0], dtype=np.uint8)
-    g = scene.grains
-    if g is not None:
-        n_seeds = g.count if g.count is not None else max(1, round(pk.n / g.particles_per_grain))
-        grain = geometry.grow_grains(pk, pairs, n_seeds, seed=info.seed, convexity=g.convexity)
-        grain = np.asarray(grain, dtype=np.int64)
-        if g.inter_grain == "none":
-            pairs = geometry.drop_inter_grain_bonds(pairs, grain)
-            bond_class = np.zeros(pairs.shape[0], dtype=np.uint8)
-        else:
-            bond_class = geometry.classify_bonds(pairs, grain)
-            f = g.inter_grain_strength
-            classes.append(
-                replace(
-                    bulk,
-                    tensile_force=bulk.tensile_force * f if f > 0 else 0.0,
-                    cohesion_force=bulk.cohesion_force * f if f > 0 else 0.0,
-                )
-            )
-            names.append("inter_grain")
+    pairs, bond_class, classes, names, grain = grain_classes(
+        pk, pairs, bulk, scene.grains, info.seed
+    )
     joint_aperture = None
     if scene.joints:
         xmin, xmax, ymin, ymax = pk.bounds()
@@ -241,15 +271,7 @@ def build_scene(scene: sc.Scene) -> BuiltScene:
         # Bonds.from_pairs sorts the pairs by (i, j): carry the apertures along
         lo, hi = pairs.min(axis=1), pairs.max(axis=1)
         joint_aperture = joint_aperture[np.lexsort((hi, lo))]
-    law = None
-    if scene.contacts is not None:
-        c = scene.contacts
-        kn = c.normal_stiffness if c.normal_stiffness is not None else bulk.normal_stiffness
-        ks = c.shear_stiffness if c.shear_stiffness is not None else 0.5 * kn
-        law = solid.ContactLaw.with_restitution(
-            kn, ks, c.friction_angle, c.restitution, m_red,
-            rolling_stiffness=c.rolling_stiffness, rolling_friction=c.rolling_friction,
-        )  # fmt: skip
+    law = None if scene.contacts is None else contact_law(scene.contacts, bulk, m_red)
     walls = [
         solid.Wall(w.start, w.end, velocity=w.velocity, remove_at=w.remove_at) for w in scene.walls
     ]

@@ -5,6 +5,7 @@
     plm plot OUT.h5 [--frame K] [--field F]     plm export OUT.h5 --vtu [--xdmf]
     plm verify [CASES]                 plm bench [BENCHMARKS]
     plm sweep SCENE.toml --vary KEY=V1,V2,... [--vary ...] [--out DIR] [--workers N]
+    plm calibrate TARGETS.toml | --example granite [--out DIR] [--json PATH] [--workers N]
 
 A thin layer over library calls. Argument errors are reported argparse-style (usage line and
 message, exit status 2) before any computation; output paths are checked before the work
@@ -295,6 +296,58 @@ def _cmd_sweep(args, parser) -> int:
     return 1 if result.failed else 0
 
 
+def _cmd_calibrate(args, parser) -> int:
+    from . import calibrate as cb
+    from .scene import SceneError
+
+    if (args.targets is None) == (args.example is None):
+        parser.error("give a targets file or --example NAME (one of them)")
+    if args.workers is not None and args.scheduler is not None:
+        parser.error("give --workers N (a new local cluster) or --scheduler ADDRESS, not both")
+    if args.example is not None:
+        if args.example not in cb.EXAMPLES:
+            parser.error(f"unknown example {args.example!r}; known: {', '.join(cb.EXAMPLES)}")
+        source = cb.example_targets_path(args.example)
+    else:
+        source = args.targets
+        if not os.path.isfile(source):
+            parser.error(f"targets file {source!r} does not exist")
+    try:
+        spec = cb.load_targets(source)
+    except SceneError as exc:
+        parser.error(str(exc))
+    except (OSError, UnicodeDecodeError) as exc:
+        parser.error(f"cannot read {source}: {exc}")
+    out_dir = os.path.abspath(args.out or f"{spec.name}-calibration")
+    if os.path.exists(out_dir) and not os.path.isdir(out_dir):
+        parser.error(f"--out {args.out!r} is a file, not a folder")
+    if not os.path.isdir(os.path.dirname(out_dir)):
+        parser.error(f"folder {os.path.dirname(out_dir)!r} of --out {out_dir!r} does not exist")
+    if args.json is not None and not os.path.isdir(os.path.dirname(os.path.abspath(args.json))):
+        parser.error(f"the folder of --json {args.json!r} does not exist")
+    os.makedirs(out_dir, exist_ok=True)
+
+    def say(line: str) -> None:
+        print(f"plm calibrate: {line}", file=sys.stderr, flush=True)
+
+    cal = cb.calibrate(spec, workers=args.workers, scheduler=args.scheduler, progress=say)
+    print(cal.table())
+    for note in cal.notes:
+        print(f"note: {note}")
+    print(f"{cal.simulations} lab tests in {cal.wall_seconds:.0f} s")
+    material = os.path.join(out_dir, "calibrated.toml")
+    write_atomically(material, cb.material_toml(cal))
+    records = cal.json_records() + "\n"
+    write_atomically(os.path.join(out_dir, "records.json"), records)
+    plot = cb.plot_calibration(cal, os.path.join(out_dir, "calibration_search.png"))
+    if args.json is not None:
+        write_atomically(args.json, records)
+        print(f"wrote: {args.json}")
+    for path in (material, plot):
+        print(f"wrote: {os.path.relpath(path)}")
+    return 0 if cal.passed() else 1
+
+
 def _cmd_examples(args, parser) -> int:
     from .examples import EXAMPLES, example_path, example_summary
 
@@ -456,6 +509,20 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--scheduler", metavar="ADDRESS", help="use an existing Dask scheduler")
     p.set_defaults(func=_cmd_sweep, sub=p)
+
+    p = sub.add_parser(
+        "calibrate",
+        help="find bond micro parameters that reach a rock's lab properties (docs/calibration.md)",
+    )
+    p.add_argument("targets", nargs="?", metavar="TARGETS", help="targets file (TOML)")
+    p.add_argument("--example", metavar="NAME", help="an embedded targets file (granite)")
+    p.add_argument("--out", metavar="DIR", help="output folder (default NAME-calibration)")
+    p.add_argument("--json", metavar="PATH", help="also write the records (JSON) to PATH")
+    p.add_argument(
+        "--workers", type=_workers, metavar="N", help="local Dask workers (default one per core)"
+    )
+    p.add_argument("--scheduler", metavar="ADDRESS", help="use an existing Dask scheduler")
+    p.set_defaults(func=_cmd_calibrate, sub=p)
 
     p = sub.add_parser("examples", help="list the embedded example scenes")
     p.add_argument("--show", metavar="NAME", help="print one scene file")

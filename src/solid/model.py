@@ -1290,6 +1290,23 @@ class LatticeModel:
         """
         return self._walls.force_blocks.sum(axis=0)
 
+    def set_wall_velocity(self, k: int, velocity) -> None:
+        """Set the translation velocity [m/s] ``(2,)`` of wall ``k`` from the next step on.
+
+        For a servo-controlled platen (a confining pressure held by a wall, `coupling.labtests`).
+        The wall moves rigidly from its current position; its work on the particles is booked
+        with the velocity in force at each step (docs/solid.md, energy).
+        """
+        nw = len(self._walls_list)
+        if not _is_whole(k) or not 0 <= int(k) < nw:
+            raise ValueError(f"wall index k must be an integer in [0, {nw}), got {k!r}")
+        v = _as_float_array("velocity", velocity)
+        if v.shape != (2,) or not np.all(np.isfinite(v)):
+            raise ValueError(f"velocity must be two finite numbers [m/s], got {velocity!r}")
+        self._walls.velocity[int(k)] = v
+        if np.any(v != 0.0):
+            self._walls.near[:] = 1  # a moving wall may reach any disk before the next build
+
     def wall_segments(self) -> np.ndarray:
         """Current end points [m] ``(n_walls, 2, 2)`` of the walls (moving walls move)."""
         return np.stack([self._walls.start, self._walls.end], axis=1).copy()
