@@ -62,7 +62,9 @@ def _assert_gathered_pairwise(model, pi, pj, out):
     opts = model._options(dt, False)._replace(
         gravity_x=0.0, gravity_y=0.0, damping=0.0, has_walls=False, has_bonds=False
     )
-    _kernels.particle_pass(opts, kin, bonds, contacts, model._walls, model._scratch)
+    _kernels.particle_pass(
+        opts, kin, bonds, contacts, model._walls, model._scratch, model._cell_arrays()
+    )
     f = np.zeros((n, 2))
     t = np.zeros(n)
     np.add.at(f, pi, out[:, :2])

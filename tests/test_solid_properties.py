@@ -41,7 +41,9 @@ def _gather(model, out):
 
 
 @njit  # not cached: it inlines solid kernels, whose changes a cache would not see
-def _drive_rigid(x0, centre0, kin, bonds, table, scratch, opts, spin, trans_v, n_steps, fmag_dev):
+def _drive_rigid(
+    x0, centre0, kin, bonds, table, scratch, opts, spin, trans_v, n_steps, fmag_dev, cell
+):
     """Move the assembly rigidly (exact positions and velocities) and update its bonds."""
     n = x0.shape[0]
     pos = kin.position
@@ -64,7 +66,7 @@ def _drive_rigid(x0, centre0, kin, bonds, table, scratch, opts, spin, trans_v, n
             pos[p, 1] = cy + qy
             vel[p, 0] = trans_v[0] - spin * qy
             vel[p, 1] = trans_v[1] + spin * qx
-        _kernels.bond_pass(k * dt, opts, kin, bonds, table, scratch)
+        _kernels.bond_pass(k * dt, opts, kin, bonds, table, scratch, cell)
         for b in range(force.shape[0]):
             m = np.sqrt(force[b, 0] ** 2 + force[b, 1] ** 2)
             dev = abs(m - fmag0[b]) / fmag0[b]
@@ -122,6 +124,7 @@ def test_rigid_motion_keeps_prestress(seed, spin, spin_sign, spin_dt, vx, vy):
         np.array([vx, vy]),
         n_steps,
         dev,
+        model._cell_arrays(),
     )
     assert dev[0] < 1e-9  # stored force magnitudes constant through the whole turn
     # body-frame components: the Cayley co-rotation lags the exact angle by
@@ -190,8 +193,9 @@ def test_newtons_third_law_per_bond(seed, rotation):
     )
     opts = model._options(dt, False)._replace(gravity_x=0.0, gravity_y=0.0, damping=0.0)
     _kernels.particle_pass(
-        opts, kin, model._bond_arrays(), model.contacts, model._walls, model._scratch
-    )
+        opts, kin, model._bond_arrays(), model.contacts, model._walls, model._scratch,
+        model._cell_arrays(),
+    )  # fmt: skip
     f, t = _gather(model, out)
     np.testing.assert_allclose(
         kin.velocity * (p.mass / dt)[:, None], f, rtol=1e-12, atol=1e-12 * scale

@@ -15,6 +15,7 @@ CASE_MODULES: tuple[str, ...] = (
     "patch_triangular",
     "patch_square",
     "patch_random",
+    "periodic_cell",
     "wave_speed",
     "energy_conservation",
     "time_step_limit",

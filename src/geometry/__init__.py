@@ -2,8 +2,9 @@
 
 ``geometry`` owns everything that exists before the first time step: disk positions and radii
 (`Packing`), regular and random packings, the bonded pairs, region selections (holes, boundary
-strips), macro-particles (grains) and joint sets, and Delaunay/dual-cell geometry of particle
-centres. It imports none of ``solid``, ``fluid`` or ``coupling``; it returns plain numpy
+strips), macro-particles (grains) and joint sets, periodic cells (`periodic`: cell matrix,
+images, periodic lattices and pairs), and Delaunay/dual-cell geometry of particle centres.
+It imports none of ``solid``, ``fluid`` or ``coupling``; it returns plain numpy
 arrays and frozen dataclasses. Units SI.
 """
 
@@ -26,7 +27,13 @@ from .joints import (
 )
 from .mesh import TriangleMesh, delaunay_mesh, flipped_to_delaunay
 from .packing import Packing, square_lattice, triangular_lattice
-from .random_packing import RECOMMENDED_BOND_GAP, random_packing
+from .periodic import (
+    find_periodic_bonds,
+    periodic_pairs,
+    periodic_triangular_lattice,
+    wrap_into_cell,
+)
+from .random_packing import RECOMMENDED_BOND_GAP, periodic_random_packing, random_packing
 from .regions import (
     boundary_strip,
     remove_in_circles,
@@ -50,10 +57,14 @@ __all__ = [
     "flipped_to_delaunay",
     "drop_inter_grain_bonds",
     "find_bonds",
+    "find_periodic_bonds",
     "grain_solidity",
     "grow_grains",
     "joint_segments",
     "morton_order",
+    "periodic_pairs",
+    "periodic_random_packing",
+    "periodic_triangular_lattice",
     "random_packing",
     "remove_crossing_bonds",
     "remove_in_circles",
@@ -63,4 +74,5 @@ __all__ = [
     "select_circle",
     "square_lattice",
     "triangular_lattice",
+    "wrap_into_cell",
 ]

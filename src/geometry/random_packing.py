@@ -37,7 +37,7 @@ _MAX_ROUNDS = 20  # number-of-disks adjustment rounds before giving up
 
 
 @njit(cache=True)
-def _soft_disk_forces(x, r0, s, pair_i, pair_j, width, height, force):
+def _soft_disk_forces(x, r0, s, pair_i, pair_j, width, height, force, periodic=False):
     """Harmonic soft-disk forces of the pairs and the four walls; returns ``(energy, dU/ds)``.
 
     Disk ``i`` has radius ``s r0[i]``. For a pair with overlap ``ov = s (r0_i + r0_j) - d > 0``
@@ -45,7 +45,8 @@ def _soft_disk_forces(x, r0, s, pair_i, pair_j, width, height, force):
     centre line; a disk overlapping a wall of the box ``[0, width] x [0, height]`` by
     ``ov = s r0_i - (distance to the wall)`` gets ``ov^2 / 2`` likewise. ``force`` (n, 2) is
     overwritten with ``-dU/dx``; the returned ``dU/ds`` is the generalised force on the radius
-    scale ``s``.
+    scale ``s``. With ``periodic`` the box is a periodic cell instead: pair vectors are taken
+    as minimum images and there are no walls.
     """
     n = x.shape[0]
     force[:, :] = 0.0
@@ -56,6 +57,9 @@ def _soft_disk_forces(x, r0, s, pair_i, pair_j, width, height, force):
         j = pair_j[b]
         dx = x[j, 0] - x[i, 0]
         dy = x[j, 1] - x[i, 1]
+        if periodic:
+            dx -= width * np.round(dx / width)
+            dy -= height * np.round(dy / height)
         sig0 = r0[i] + r0[j]
         sig = s * sig0
         d2 = dx * dx + dy * dy
@@ -70,6 +74,8 @@ def _soft_disk_forces(x, r0, s, pair_i, pair_j, width, height, force):
             force[i, 1] -= fy
             force[j, 0] += fx
             force[j, 1] += fy
+    if periodic:
+        return energy, du_ds
     for i in range(n):
         ri = s * r0[i]
         ov = ri - x[i, 0]
@@ -99,7 +105,7 @@ def _soft_disk_forces(x, r0, s, pair_i, pair_j, width, height, force):
 def _fire_relax(
     x, v, r0, scale_state, fire_state, pair_i, pair_j, width, height,
     x_ref, s_ref, skin, target_force_s, mass_s, force_tol, force_tol_s, max_steps,
-    centre_stiffness=0.0,
+    centre_stiffness=0.0, periodic=False,
 ):  # fmt: skip
     """FIRE minimisation of ``U(x, s) - target_force_s * s`` over positions and radius scale.
 
@@ -114,7 +120,8 @@ def _fire_relax(
     0), when the pair list built at ``x_ref, s_ref`` with skin ``skin`` may miss a contact
     (status 1), or after ``max_steps`` steps (status 2). Returns ``(status, steps)``.
     ``centre_stiffness > 0`` adds a weak pull ``-centre_stiffness (x - box centre)`` on every
-    disk (an isotropic inward compaction).
+    disk (an isotropic inward compaction). ``periodic``: the box is a periodic cell
+    (`_soft_disk_forces`).
     """
     n = x.shape[0]
     force = np.zeros((n, 2))
@@ -136,7 +143,7 @@ def _fire_relax(
     step = 0
     while step < max_steps:
         s = scale_state[0]
-        energy, du_ds = _soft_disk_forces(x, r0, s, pair_i, pair_j, width, height, force)
+        energy, du_ds = _soft_disk_forces(x, r0, s, pair_i, pair_j, width, height, force, periodic)
         if centre_stiffness > 0.0:
             for i in range(n):
                 force[i, 0] -= centre_stiffness * (x[i, 0] - 0.5 * width)
@@ -204,30 +211,41 @@ def _fire_relax(
 # ---------------------------------------------------------------------------------------------
 
 
-def _candidate_pairs(x, r0, s, skin):
-    """Pairs ``(i, j)`` whose surfaces are closer than ``skin`` at radius scale ``s``."""
-    tree = cKDTree(x)
+def _candidate_pairs(x, r0, s, skin, box=None):
+    """Pairs ``(i, j)`` whose surfaces are closer than ``skin`` at radius scale ``s``.
+
+    ``box = (width, height)``: distances are minimum images in that periodic box.
+    """
+    if box is None:
+        tree = cKDTree(x)
+    else:
+        tree = cKDTree(np.mod(x, box), boxsize=box)
     pairs = tree.query_pairs(2.0 * s * r0.max() + skin, output_type="ndarray")
     if pairs.shape[0] == 0:
         empty = np.zeros(0, dtype=np.int64)
         return empty, empty
     i = pairs[:, 0].astype(np.int64)
     j = pairs[:, 1].astype(np.int64)
-    d = np.linalg.norm(x[j] - x[i], axis=1)
+    delta = x[j] - x[i]
+    if box is not None:
+        delta -= box * np.round(delta / box)
+    d = np.linalg.norm(delta, axis=1)
     keep = d < s * (r0[i] + r0[j]) + skin
     i, j = i[keep], j[keep]
     order = np.lexsort((j, i))
     return np.ascontiguousarray(i[order]), np.ascontiguousarray(j[order])
 
 
-def _jam(x, r0, s, width, height, max_steps, quench=True, force_tol_rel=5.0):
+def _jam(x, r0, s, width, height, max_steps, quench=True, force_tol_rel=5.0, periodic=False):
     """Relax disks ``(x, s r0)`` to a jammed state at the target confining pressure.
 
     With ``quench`` the disks are first relaxed at fixed ``s`` (a quench of an over-compressed
     random state); then the radius scale follows the pressure control of `_fire_relax`.
     Disks are put in Morton order before each stage for memory locality. Returns
-    ``(x, r0, s, steps)`` with ``x, r0`` in the new order.
+    ``(x, r0, s, steps)`` with ``x, r0`` in the new order. ``periodic``: the box is a periodic
+    cell (no walls, minimum-image pairs; positions are mapped back into it per stage).
     """
+    box = np.array([width, height]) if periodic else None
     n = x.shape[0]
     mean_sq = float(np.mean(r0**2))
     mean_r0 = float(np.mean(r0))
@@ -240,17 +258,19 @@ def _jam(x, r0, s, width, height, max_steps, quench=True, force_tol_rel=5.0):
     stages = [(0.0, 1e-2 * mean_r0)] if quench else []
     stages.append((mass_s, force_tol_rel * _TARGET_OVERLAP * mean_r0))
     for stage_mass, force_tol in stages:
+        if periodic:
+            x = np.mod(x, box)
         order = morton_order(x)
         x = np.ascontiguousarray(x[order])
         r0 = np.ascontiguousarray(r0[order])
         v = np.zeros_like(x)
         fire_state = np.array([0.05, 0.1, 0.0])
         while steps_done < max_steps:
-            pair_i, pair_j = _candidate_pairs(x, r0, scale_state[0], skin)
+            pair_i, pair_j = _candidate_pairs(x, r0, scale_state[0], skin, box)
             status, steps = _fire_relax(
                 x, v, r0, scale_state, fire_state, pair_i, pair_j, width, height,
                 x.copy(), scale_state[0], skin, target_force_s, stage_mass, force_tol,
-                0.05 * target_force_s, max_steps - steps_done,
+                0.05 * target_force_s, max_steps - steps_done, 0.0, periodic,
             )  # fmt: skip
             steps_done += steps
             if status == 0:
@@ -350,19 +370,28 @@ def _overlap_removal(x, radii, width, height, residual_fraction):
     return reduction
 
 
-def _void_centres(x, radii, width, height, count, rng):
-    """Up to ``count`` well separated points of large clearance to the disks and walls."""
+def _void_centres(x, radii, width, height, count, rng, periodic=False):
+    """Up to ``count`` well separated points of large clearance to the disks and walls.
+
+    ``periodic``: the box is a periodic cell (minimum-image distances, no walls).
+    """
     n_candidates = 64 * count + 256
     points = rng.uniform((0.0, 0.0), (width, height), size=(n_candidates, 2))
     k = min(8, x.shape[0])
-    dist, idx = cKDTree(x).query(points, k=k)
+    if periodic:
+        box = np.array([width, height])
+        tree = cKDTree(np.mod(x, box), boxsize=box)
+    else:
+        tree = cKDTree(x)
+    dist, idx = tree.query(points, k=k)
     dist = dist.reshape(n_candidates, k)
     idx = idx.reshape(n_candidates, k)
     clearance = np.min(dist - radii[idx], axis=1)
-    walls = np.minimum.reduce(
-        [points[:, 0], width - points[:, 0], points[:, 1], height - points[:, 1]]
-    )
-    clearance = np.minimum(clearance, walls)
+    if not periodic:
+        walls = np.minimum.reduce(
+            [points[:, 0], width - points[:, 0], points[:, 1], height - points[:, 1]]
+        )
+        clearance = np.minimum(clearance, walls)
     # best candidate per cell of side 4 r_max, so that the chosen points are spread out
     cell_size = 4.0 * radii.max()
     cell = np.floor(points / cell_size).astype(np.int64)
@@ -536,15 +565,17 @@ def random_packing(
     return Packing(positions, radii)
 
 
-def _fill_cages(x, radii, r_lo, r_hi, width, height):
+def _fill_cages(x, radii, r_lo, r_hi, width, height, periodic=False):
     """Move each rattler (fewer than 3 near contacts) to the centre of its cage and grow it.
 
     The centre is the point of largest clearance to the neighbouring disk surfaces and walls,
     found by gradient ascent on a soft minimum of the clearances; the disk then takes that
     clearance as its radius (within ``[r_lo, r_hi]``, and never smaller than before).
+    ``periodic``: the box is a periodic cell (minimum images, no walls).
     """
     tol = RECOMMENDED_BOND_GAP
-    pair_i, pair_j = _candidate_pairs(x, radii, 1.0 + tol, 0.0)
+    box = np.array([width, height]) if periodic else None
+    pair_i, pair_j = _candidate_pairs(x, radii, 1.0 + tol, 0.0, box)
     degree = np.bincount(np.concatenate([pair_i, pair_j]), minlength=x.shape[0])
     rattlers = np.flatnonzero(degree < 3)
     if rattlers.size == 0:
@@ -553,9 +584,13 @@ def _fill_cages(x, radii, r_lo, r_hi, width, height):
     radii = radii.copy()
     k = min(12, x.shape[0])
     # neighbours of the rattlers (the rattler itself excluded), fixed during the search
-    _, nbr = cKDTree(x).query(x[rattlers], k=k)
+    tree = cKDTree(x, boxsize=box) if periodic else cKDTree(x)
+    _, nbr = tree.query(x[rattlers], k=k)
     nbr = nbr.reshape(rattlers.size, k)[:, 1:]
     centres = x[nbr]
+    if periodic:  # the images of the neighbours next to the rattler
+        offset = centres - x[rattlers][:, None, :]
+        centres = x[rattlers][:, None, :] + offset - box * np.round(offset / box)
     reach = radii[nbr]
     p = x[rattlers].copy()
     wall_normals = np.array([[1.0, 0.0], [-1.0, 0.0], [0.0, 1.0], [0.0, -1.0]])
@@ -564,14 +599,14 @@ def _fill_cages(x, radii, r_lo, r_hi, width, height):
     for it in range(400):
         delta = p[:, None, :] - centres
         dist = np.linalg.norm(delta, axis=2)
-        clear = np.concatenate(
-            [dist - reach, np.stack([p[:, 0], width - p[:, 0], p[:, 1], height - p[:, 1]], 1)],
-            axis=1,
-        )
-        grads = np.concatenate(
-            [delta / dist[:, :, None], np.broadcast_to(wall_normals, (p.shape[0], 4, 2))],
-            axis=1,
-        )
+        clear = dist - reach
+        grads = delta / dist[:, :, None]
+        if not periodic:
+            walls = np.stack([p[:, 0], width - p[:, 0], p[:, 1], height - p[:, 1]], 1)
+            clear = np.concatenate([clear, walls], axis=1)
+            grads = np.concatenate(
+                [grads, np.broadcast_to(wall_normals, (p.shape[0], 4, 2))], axis=1
+            )
         weight = np.exp(-(clear - clear.min(axis=1, keepdims=True)) / temperature)
         weight /= weight.sum(axis=1, keepdims=True)
         direction = np.einsum("nk,nkd->nd", weight, grads)
@@ -580,10 +615,14 @@ def _fill_cages(x, radii, r_lo, r_hi, width, height):
             step *= 0.5
             temperature *= 0.5
     dist = np.linalg.norm(p[:, None, :] - centres, axis=2)
-    clearance = np.minimum(
-        np.min(dist - reach, axis=1),
-        np.min(np.stack([p[:, 0], width - p[:, 0], p[:, 1], height - p[:, 1]], 1), axis=1),
-    )
+    clearance = np.min(dist - reach, axis=1)
+    if periodic:
+        p = np.mod(p, box)
+    else:
+        clearance = np.minimum(
+            clearance,
+            np.min(np.stack([p[:, 0], width - p[:, 0], p[:, 1], height - p[:, 1]], 1), axis=1),
+        )
     grown = np.clip(clearance, r_lo, r_hi)
     moved = rattlers[grown >= radii[rattlers]]
     x_old, radii_old = x.copy(), radii.copy()
@@ -592,8 +631,11 @@ def _fill_cages(x, radii, r_lo, r_hi, width, height):
     radii[moved] = grown[better]
     # two neighbouring rattlers may have grown into each other: put such pairs back
     for _ in range(10):
-        pair_i, pair_j = _candidate_pairs(x, radii, 1.0, 0.0)
-        d = np.linalg.norm(x[pair_j] - x[pair_i], axis=1)
+        pair_i, pair_j = _candidate_pairs(x, radii, 1.0, 0.0, box)
+        delta = x[pair_j] - x[pair_i]
+        if periodic:
+            delta -= box * np.round(delta / box)
+        d = np.linalg.norm(delta, axis=1)
         bad = radii[pair_i] + radii[pair_j] - d > 1e-9 * np.minimum(radii[pair_i], radii[pair_j])
         bad &= np.isin(pair_i, moved) | np.isin(pair_j, moved)
         if not np.any(bad):
@@ -623,7 +665,7 @@ def _remove_area(x, r0, area_to_remove, rng):
     return np.ascontiguousarray(x[keep]), np.ascontiguousarray(r0[keep])
 
 
-def _insert_area(x, r0, s, area_to_add, r_lo, r_hi, width, height, rng):
+def _insert_area(x, r0, s, area_to_add, r_lo, r_hi, width, height, rng, periodic=False):
     """Insert disks of total area close to ``area_to_add`` at the largest voids."""
     radii_new = []
     remaining = area_to_add
@@ -633,7 +675,7 @@ def _insert_area(x, r0, s, area_to_add, r_lo, r_hi, width, height, rng):
             r = float(np.clip(np.sqrt(remaining / np.pi), r_lo, r_hi))
         radii_new.append(r)
         remaining -= np.pi * r * r
-    centres = _void_centres(x, s * r0, width, height, len(radii_new), rng)
+    centres = _void_centres(x, s * r0, width, height, len(radii_new), rng, periodic)
     radii_new = np.array(radii_new[: centres.shape[0]])
     return (np.ascontiguousarray(np.vstack([x, centres])),
             np.ascontiguousarray(np.concatenate([r0, radii_new])))  # fmt: skip
@@ -642,3 +684,119 @@ def _insert_area(x, r0, s, area_to_add, r_lo, r_hi, width, height, rng):
 def packing_fraction(packing: Packing, width: float, height: float) -> float:
     """Fraction of the rectangle ``[0, width] x [0, height]`` [m] covered by the disks."""
     return float(np.sum(np.pi * packing.radius**2) / (width * height))
+
+
+def periodic_random_packing(
+    width: float,
+    height: float,
+    radius_min: float,
+    radius_max: float,
+    seed: int | np.random.Generator = 0,
+    *,
+    overlap_tolerance: float = 1e-3,
+    max_disks: int = 2_000_000,
+) -> tuple[Packing, np.ndarray]:
+    """Random dense polydisperse packing of disks in the periodic cell ``width x height``.
+
+    The jamming protocol of `random_packing` (steps 1-4: an over-compressed random state,
+    a FIRE quench, the decompression to a small confining pressure with the radius scale
+    ``s`` as a degree of freedom, and disks removed or inserted at the largest voids until
+    ``1 <= s <= 1 + w``), with minimum-image distances in the periodic cell instead of
+    walls. The drawn radii ``r0`` are uniform in ``[radius_min, radius_max / (1 + w)]``
+    (``w = max(0.004, 1/n)``), so the jammed radii ``s r0`` lie in ``[radius_min,
+    radius_max]`` and touch: every pair overlap above ``overlap_tolerance / 2`` of the smaller
+    radius is trimmed off (each disk loses half of its largest excess; radii then clipped
+    into the range). Then, as step 6 of `random_packing`, the rattlers (fewer than three
+    neighbours within `RECOMMENDED_BOND_GAP`) move to the centre of their cage and grow to fill
+    it (minimum images, no walls); no inward compaction (step 5 needs walls; the cell has no
+    slack to move). Disks in Morton order, centres inside
+    ``[0, width) x [0, height)``. Bond it with
+    ``geometry.find_periodic_bonds(packing, cell, RECOMMENDED_BOND_GAP)``.
+
+    Parameters
+    ----------
+    width, height : float
+        Size of the periodic cell [m], each at least ``8 radius_max`` (the contact search of
+        a periodic model needs the cell to be more than twice its reach).
+    radius_min, radius_max : float
+        Range of the disk radii [m], ``0 < radius_min <= radius_max <= 3 radius_min``.
+    seed : int or numpy.random.Generator
+        Seed of the random generator; the same seed gives the same packing.
+    overlap_tolerance : float
+        Largest allowed pair overlap, as a fraction of the smaller radius, in ``(0, 0.1]``.
+    max_disks : int
+        Refuse a cell that would need more disks than this.
+
+    Returns
+    -------
+    (Packing, cell)
+        The disks and the cell matrix ``diag(width, height)`` (2, 2) [m].
+    """
+    for name, value in (("width", width), ("height", height), ("radius_min", radius_min),
+                        ("radius_max", radius_max)):  # fmt: skip
+        _check_finite_positive(name, value)
+    ratio = radius_max / radius_min
+    lo, hi = RADIUS_RATIO_RANGE
+    if not (lo <= ratio <= hi * (1.0 + 1e-12)):
+        raise ValueError(
+            f"radius_max / radius_min must be in [{lo:g}, {hi:g}], got {ratio:g} "
+            f"(radius_min={radius_min!r}, radius_max={radius_max!r})"
+        )
+    if min(width, height) < 8.0 * radius_max:
+        raise ValueError(
+            f"width and height must be >= 8 radius_max = {8.0 * radius_max:g} for a periodic "
+            f"cell, got width={width!r}, height={height!r}"
+        )
+    if not (0.0 < overlap_tolerance <= 0.1):
+        raise ValueError(f"overlap_tolerance must be in (0, 0.1], got {overlap_tolerance!r}")
+    mean_sq = (radius_min**2 + radius_min * radius_max + radius_max**2) / 3.0
+    n_disks = max(int(round(_PHI_GUESS * width * height / (np.pi * mean_sq))), 2)
+    if n_disks > max_disks:
+        raise ValueError(
+            f"max_disks must be at least the number of disks the cell needs, about {n_disks}, "
+            f"got {max_disks} (check the units of width, height and the radii)"
+        )
+    rng = np.random.default_rng(seed)
+    unit = 0.5 * (radius_min + radius_max)
+    box_w, box_h = width / unit, height / unit
+    window = max(_SCALE_WINDOW, 1.0 / n_disks)
+    r_lo, r_hi = radius_min / unit, radius_max / unit
+    r_draw = r_hi / (1.0 + window)
+    r0 = rng.uniform(r_lo, r_draw, n_disks)
+    x = rng.uniform((0.0, 0.0), (box_w, box_h), size=(n_disks, 2))
+    s = np.sqrt(0.9 * box_w * box_h / np.sum(np.pi * r0**2))
+    max_steps = 200_000
+    x, r0, s, _ = _jam(x, r0, s, box_w, box_h, max_steps, periodic=True)
+    s_target = 1.0 + 0.5 * window
+    for _ in range(_MAX_ROUNDS + 100):
+        if 1.0 <= s <= 1.0 + window:
+            break
+        missing = np.sum(np.pi * r0**2) * ((s / s_target) ** 2 - 1.0)
+        if missing < 0.0:
+            x, r0 = _remove_area(x, r0, -missing, rng)
+        else:
+            x, r0 = _insert_area(x, r0, s, missing, r_lo, r_draw, box_w, box_h, rng, True)
+        x, r0, s, _ = _jam(x, r0, s, box_w, box_h, max_steps, quench=False, periodic=True)
+    else:
+        raise RuntimeError(  # pragma: no cover
+            f"periodic_random_packing did not match the cell (radius scale {s:g})"
+        )
+    box = np.array([box_w, box_h])
+    x = np.mod(x, box)
+    radii = s * r0
+    pair_i, pair_j = _candidate_pairs(x, radii, 1.0, 0.0, box)
+    if pair_i.size:
+        delta = x[pair_j] - x[pair_i]
+        delta -= box * np.round(delta / box)
+        d = np.linalg.norm(delta, axis=1)
+        allowed = 0.5 * overlap_tolerance * np.minimum(radii[pair_i], radii[pair_j])
+        excess = np.maximum(radii[pair_i] + radii[pair_j] - d - allowed, 0.0)
+        reduction = np.zeros_like(radii)
+        np.maximum.at(reduction, pair_i, 0.5 * excess)
+        np.maximum.at(reduction, pair_j, 0.5 * excess)
+        radii = radii - reduction
+    radii = np.clip(radii, r_lo, r_hi)
+    x, radii = _fill_cages(x, radii, r_lo, r_hi, box_w, box_h, periodic=True)
+    order = morton_order(x)
+    positions = np.mod(x[order] * unit, [width, height])
+    return Packing(positions, radii[order] * unit), np.diag([float(width), float(height)])

@@ -35,6 +35,7 @@ from .model import (
     TimeStepLowered,
     UnstableTimeStep,
 )
+from .periodic import PeriodicCell, StrainTestResult, strain_test
 from .state import (
     HOLD_ALL,
     HOLD_ROTATION,
@@ -80,8 +81,10 @@ __all__ = [
     "LatticeModuli",
     "MicroParameters",
     "Particles",
+    "PeriodicCell",
     "SimulationDiverged",
     "StaticSolution",
+    "StrainTestResult",
     "TimeStepLowered",
     "UnstableTimeStep",
     "Wall",
@@ -96,6 +99,7 @@ __all__ = [
     "square_micro_parameters",
     "stable_time_step",
     "static_solve",
+    "strain_test",
     "triangular_dispersion",
     "triangular_lattice_moduli",
     "triangular_micro_parameters",

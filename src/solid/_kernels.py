@@ -12,10 +12,10 @@ Arguments are bundled in named tuples of arrays (numba compiles them like tuples
 ``cache=True`` and ``parallel=True``): `Kinematics` (particles), `BondArrays` (bonds and their
 gather), the bond class table (`solid.BondClassTable`), `solid.contacts.ContactState` and
 `solid.contacts.ContactParams` (contacts and their law), `WallArrays`, `Scratch`, the energy
-`Ledger` and the scalar `StepOptions`. A new bond law touches `bond_law`, the class table and
-the docs, nothing else. Inside a kernel the arrays are taken out of their bundle once, before
-the loops: taking an array out of a tuple updates its reference count, which per item of a
-loop made the bond pass several times slower.
+`Ledger`, the periodic cell `CellArrays` and the scalar `StepOptions`. A new bond law touches
+`bond_law`, the class table and the docs, nothing else. Inside a kernel the arrays are taken
+out of their bundle once, before the loops: taking an array out of a tuple updates its
+reference count, which per item of a loop made the bond pass several times slower.
 
 Symbols (docs/design.md, bonds and motion), for bond b = (i, j):
     d, n, s      length, unit normal i->j, tangent (-n_y, n_x)
@@ -189,6 +189,85 @@ class StepOptions(NamedTuple):
     initial_step: bool
     has_bonds: bool
     has_external: bool
+    periodic: bool = False
+    cell_rebuild_strain: float = 0.0
+
+
+class CellArrays(NamedTuple):
+    """The periodic cell of the step (docs/periodic.md); read only when ``opts.periodic``.
+
+    ``cell (2, 2)`` the cell matrix ``h = [a1 a2]`` [m], advanced in place every step by the
+    affine map of the velocity gradient (`cell_maps`); ``velocity_gradient (2, 2)`` ``L``
+    [1/s]; ``bond_image (nb, 2)`` and ``contact_image (nc, 2)``: the integer images, stored
+    as float64, of the bonds and of the Verlet pairs (the branch vector of pair (i, j) is
+    ``x_j + h @ image - x_i``); ``reference_inverse (2, 2)`` [1/m] ``h^-1`` at the last
+    Verlet-list build (the affine part of the motion since then is ``F = h h_ref^-1``).
+    Without a cell every array is empty or zero (`no_cell`).
+    """
+
+    cell: np.ndarray
+    velocity_gradient: np.ndarray
+    bond_image: np.ndarray
+    contact_image: np.ndarray
+    reference_inverse: np.ndarray
+
+
+def no_cell() -> CellArrays:
+    """The `CellArrays` of a model without a periodic cell (nothing is read)."""
+    return CellArrays(np.zeros((2, 2)), np.zeros((2, 2)), np.zeros((0, 2)), np.zeros((0, 2)),
+                      np.zeros((2, 2)))  # fmt: skip
+
+
+@njit(cache=True)
+def cell_maps(dt, lg):
+    """The affine maps of one step of the velocity gradient ``lg = L (2, 2)`` [1/s].
+
+    Returns ``(c00, c01, c10, c11, m00, m01, m10, m11)``, the entries of two (2, 2) maps (as
+    scalars: nothing is allocated in the passes): the step map
+    ``C = (I - dt L / 2)^-1 (I + dt L / 2)`` (the Cayley / midpoint form: a rotation for an
+    antisymmetric ``L``, so a rigid spin of the cell keeps its lengths), which takes the cell
+    and the affine part of every position from ``t`` to ``t + dt`` (``h' = C h``,
+    ``x' = C x + dt v``), and ``M = (I + dt L / 2)^-1 L`` [1/s], which gives the exact affine
+    part of a branch vector's increment over the step from its new value:
+    ``d' - d = dt (dv + M (d' - dt dv))`` for the fluctuation velocity difference ``dv``.
+    """
+    h = 0.5 * dt
+    # A = I - h L, B = I + h L
+    a00 = 1.0 - h * lg[0, 0]
+    a01 = -h * lg[0, 1]
+    a10 = -h * lg[1, 0]
+    a11 = 1.0 - h * lg[1, 1]
+    b00 = 1.0 + h * lg[0, 0]
+    b01 = h * lg[0, 1]
+    b10 = h * lg[1, 0]
+    b11 = 1.0 + h * lg[1, 1]
+    inv_a = 1.0 / (a00 * a11 - a01 * a10)
+    inv_b = 1.0 / (b00 * b11 - b01 * b10)
+    return (
+        inv_a * (a11 * b00 - a01 * b10),
+        inv_a * (a11 * b01 - a01 * b11),
+        inv_a * (-a10 * b00 + a00 * b10),
+        inv_a * (-a10 * b01 + a00 * b11),
+        inv_b * (b11 * lg[0, 0] - b01 * lg[1, 0]),
+        inv_b * (b11 * lg[0, 1] - b01 * lg[1, 1]),
+        inv_b * (-b10 * lg[0, 0] + b00 * lg[1, 0]),
+        inv_b * (-b10 * lg[0, 1] + b00 * lg[1, 1]),
+    )
+
+
+@njit(cache=True)
+def advance_cell(dt, cell):
+    """Move the cell matrix by one step of its velocity gradient: ``h <- C h`` (`cell_maps`)."""
+    c00, c01, c10, c11, _, _, _, _ = cell_maps(dt, cell.velocity_gradient)
+    h = cell.cell
+    h00 = c00 * h[0, 0] + c01 * h[1, 0]
+    h01 = c00 * h[0, 1] + c01 * h[1, 1]
+    h10 = c10 * h[0, 0] + c11 * h[1, 0]
+    h11 = c10 * h[0, 1] + c11 * h[1, 1]
+    h[0, 0] = h00
+    h[0, 1] = h01
+    h[1, 0] = h10
+    h[1, 1] = h11
 
 
 def new_ledger() -> Ledger:
@@ -269,9 +348,14 @@ def bond_law(fn, fs, m, gn, gs, dw, d, inv_d, dt, table, k, state):
 
 
 @njit(cache=True)
-def _bond_block(blk, time, opts, kin, bonds, table, scratch):
+def _bond_block(blk, time, opts, kin, bonds, table, scratch, cell):
     """Bond pass over block ``blk`` (see `bond_pass`)."""
     dt = opts.dt
+    periodic = opts.periodic
+    image = cell.bond_image
+    h = cell.cell
+    _, _, _, _, m00, m01, m10, m11 = cell_maps(dt, cell.velocity_gradient)
+    h00, h01, h10, h11 = h[0, 0], h[0, 1], h[1, 0], h[1, 1]
     rotation = opts.rotation
     viscous = opts.viscous
     track_visc = opts.track_energy and opts.viscous
@@ -310,6 +394,9 @@ def _bond_block(blk, time, opts, kin, bonds, table, scratch):
         j = bond_j[b]
         dx = position[j, 0] - position[i, 0]
         dy = position[j, 1] - position[i, 1]
+        if periodic:  # the image of j next to i (docs/periodic.md)
+            dx += h00 * image[b, 0] + h01 * image[b, 1]
+            dy += h10 * image[b, 0] + h11 * image[b, 1]
         d = np.sqrt(dx * dx + dy * dy)
         inv_d = 1.0 / d
         nx = dx * inv_d
@@ -320,6 +407,11 @@ def _bond_block(blk, time, opts, kin, bonds, table, scratch):
         aj = d - ai
         gx = velocity[j, 0] - velocity[i, 0]
         gy = velocity[j, 1] - velocity[i, 1]
+        if periodic:  # the affine part of the step's relative motion (`cell_maps`)
+            ex = dx - dt * gx
+            ey = dy - dt * gy
+            gx += m00 * ex + m01 * ey
+            gy += m10 * ex + m11 * ey
         if rotation:
             wi = spin[i]
             wj = spin[j]
@@ -389,30 +481,44 @@ def _bond_block(blk, time, opts, kin, bonds, table, scratch):
 
 
 @njit(cache=True, parallel=True)
-def bond_pass(time, opts, kin, bonds, table, scratch):
+def bond_pass(time, opts, kin, bonds, table, scratch, cell):
     """Update every bond by ``opts.dt`` and write its total force and torques to ``bond_out``.
 
     ``time`` [s] stamps state changes. ``scratch.bond_blocks[k]`` receives the viscous
     dissipation, slip dissipation and broken-bond energy [J] of block k in this step. With
     rotation off, spins are ignored and the stored force co-rotates with the bond itself
-    (``dphi = g.s dt / d``).
+    (``dphi = g.s dt / d``). With ``opts.periodic`` the branch vectors and relative velocities
+    include the images and the affine motion of the cell (`CellArrays`).
     """
     nblocks = (bonds.i.shape[0] + BLOCK - 1) // BLOCK
     if opts.parallel:
         for blk in prange(nblocks):
-            _bond_block(blk, time, opts, kin, bonds, table, scratch)
+            _bond_block(blk, time, opts, kin, bonds, table, scratch, cell)
     else:
         for blk in range(nblocks):
-            _bond_block(blk, time, opts, kin, bonds, table, scratch)
+            _bond_block(blk, time, opts, kin, bonds, table, scratch, cell)
 
 
 # --- particles ------------------------------------------------------------------------------
 
 
 @njit(cache=True)
-def _particle_block(blk, opts, kin, bonds, contacts, walls, scratch):
+def _particle_block(blk, opts, kin, bonds, contacts, walls, scratch, cell):
     """Particle pass over block ``blk`` (see `particle_pass`)."""
     dt = opts.dt
+    periodic = opts.periodic
+    c00, c01, c10, c11, _, _, _, _ = cell_maps(dt, cell.velocity_gradient)
+    # affine map since the Verlet build, at t + dt: F = C h h_ref^-1
+    hc = cell.cell
+    r_inv = cell.reference_inverse
+    g00 = c00 * hc[0, 0] + c01 * hc[1, 0]
+    g01 = c00 * hc[0, 1] + c01 * hc[1, 1]
+    g10 = c10 * hc[0, 0] + c11 * hc[1, 0]
+    g11 = c10 * hc[0, 1] + c11 * hc[1, 1]
+    f00 = g00 * r_inv[0, 0] + g01 * r_inv[1, 0]
+    f01 = g00 * r_inv[0, 1] + g01 * r_inv[1, 1]
+    f10 = g10 * r_inv[0, 0] + g11 * r_inv[1, 0]
+    f11 = g10 * r_inv[0, 1] + g11 * r_inv[1, 1]
     damping = opts.damping
     gravity_x = opts.gravity_x
     gravity_y = opts.gravity_y
@@ -517,12 +623,23 @@ def _particle_block(blk, opts, kin, bonds, contacts, walls, scratch):
         w_next += 0.5 * (gx * vx1 + gy * vy1) * dt
         velocity[p, 0] = vx1
         velocity[p, 1] = vy1
-        position[p, 0] += dt * vx1
-        position[p, 1] += dt * vy1
-        if track_disp:
-            ux = position[p, 0] - x_ref[p, 0]
-            uy = position[p, 1] - x_ref[p, 1]
-            disp2 = max(disp2, ux * ux + uy * uy)
+        if periodic:
+            # velocities are the fluctuation about the affine field of the cell: x' = C x + dt v
+            x0 = position[p, 0]
+            y0 = position[p, 1]
+            position[p, 0] = c00 * x0 + c01 * y0 + dt * vx1
+            position[p, 1] = c10 * x0 + c11 * y0 + dt * vy1
+            if track_disp:  # the displacement beyond the affine one since the Verlet build
+                ux = position[p, 0] - f00 * x_ref[p, 0] - f01 * x_ref[p, 1]
+                uy = position[p, 1] - f10 * x_ref[p, 0] - f11 * x_ref[p, 1]
+                disp2 = max(disp2, ux * ux + uy * uy)
+        else:
+            position[p, 0] += dt * vx1
+            position[p, 1] += dt * vy1
+            if track_disp:
+                ux = position[p, 0] - x_ref[p, 0]
+                uy = position[p, 1] - x_ref[p, 1]
+                disp2 = max(disp2, ux * ux + uy * uy)
         if want_kinetic:
             e_kin += 0.5 * mp * (vx0 * vx1 + vy0 * vy1)
         if opts.rotation:
@@ -556,22 +673,24 @@ def _particle_block(blk, opts, kin, bonds, contacts, walls, scratch):
 
 
 @njit(cache=True, parallel=True)
-def particle_pass(opts, kin, bonds, contacts, walls, scratch):
+def particle_pass(opts, kin, bonds, contacts, walls, scratch, cell):
     """Gather the interaction forces of every particle and advance it by one leapfrog step.
 
     ``v(t + dt/2) = v(t - dt/2) + dt F(t) / m`` and ``x(t + dt) = x(t) + dt v(t + dt/2)``, the
     same for spin and rotation. ``F`` holds the bond, contact and wall forces, gravity ``m g``,
     the external force and the local non-viscous damping ``-damping |F| sign(v)`` per
     component. Held degrees of freedom keep their velocity. ``scratch.particle_blocks[k]``
-    receives the block's energy terms (see `Scratch`) [J].
+    receives the block's energy terms (see `Scratch`) [J]. With ``opts.periodic`` the
+    velocities are fluctuations about the affine field of the cell and the positions move by
+    ``x' = C x + dt v`` (`cell_maps`); the cell itself is moved by `advance_cell` after this.
     """
     nblocks = (kin.position.shape[0] + BLOCK - 1) // BLOCK
     if opts.parallel:
         for blk in prange(nblocks):
-            _particle_block(blk, opts, kin, bonds, contacts, walls, scratch)
+            _particle_block(blk, opts, kin, bonds, contacts, walls, scratch, cell)
     else:
         for blk in range(nblocks):
-            _particle_block(blk, opts, kin, bonds, contacts, walls, scratch)
+            _particle_block(blk, opts, kin, bonds, contacts, walls, scratch, cell)
 
 
 # --- non-bonded contacts and walls (docs/design.md, contacts and walls) ---------------------
@@ -666,8 +785,13 @@ def _pair_velocity(position, velocity, spin, radius, i, j, rotation):
 # same-process comparisons; the same compiled code runs on every thread, so results stay
 # bitwise independent of the thread count.
 @njit(cache=True, fastmath={"contract", "arcp"})
-def _contact_block(blk, opts, kin, contacts, bond_state, law):
+def _contact_block(blk, opts, kin, contacts, bond_state, law, cell):
     dt = opts.dt
+    periodic = opts.periodic
+    image = cell.contact_image
+    hc = cell.cell
+    _, _, _, _, m00, m01, m10, m11 = cell_maps(dt, cell.velocity_gradient)
+    h00, h01, h10, h11 = hc[0, 0], hc[0, 1], hc[1, 0], hc[1, 1]
     track = opts.track_energy
     position = kin.position
     velocity = kin.velocity
@@ -691,6 +815,9 @@ def _contact_block(blk, opts, kin, contacts, bond_state, law):
         j = c_j[c]
         dx = position[j, 0] - position[i, 0]
         dy = position[j, 1] - position[i, 1]
+        if periodic:  # the image of j next to i (docs/periodic.md)
+            dx += h00 * image[c, 0] + h01 * image[c, 1]
+            dy += h10 * image[c, 0] + h11 * image[c, 1]
         d2 = dx * dx + dy * dy
         rsum = radius[i] + radius[j]
         held = False
@@ -728,6 +855,11 @@ def _contact_block(blk, opts, kin, contacts, bond_state, law):
         aj = d - ai
         gx = velocity[j, 0] - velocity[i, 0]
         gy = velocity[j, 1] - velocity[i, 1]
+        if periodic:  # the affine part of the step's relative motion (`cell_maps`)
+            ex = dx - dt * gx
+            ey = dy - dt * gy
+            gx += m00 * ex + m01 * ey
+            gy += m10 * ex + m11 * ey
         dw = 0.0
         if opts.rotation:
             lever = ai * spin[i] + aj * spin[j]
@@ -761,19 +893,20 @@ def _contact_block(blk, opts, kin, contacts, bond_state, law):
 
 
 @njit(cache=True, parallel=True)
-def contact_pass(opts, kin, contacts, bonds, law):
+def contact_pass(opts, kin, contacts, bonds, law, cell):
     """Contact forces of every Verlet pair into ``contacts.out`` rows (Fx, Fy, tq_i, tq_j).
 
     ``contacts.energy_blocks[k, 0]`` receives the energy dissipated in block k this step [J]
-    (formed only when ``opts.track_energy``).
+    (formed only when ``opts.track_energy``). With ``opts.periodic`` the pairs' images and
+    the cell's affine motion enter as in `bond_pass`.
     """
     nblocks = (contacts.i.shape[0] + BLOCK - 1) // BLOCK
     if opts.parallel:
         for blk in prange(nblocks):
-            _contact_block(blk, opts, kin, contacts, bonds.state, law)
+            _contact_block(blk, opts, kin, contacts, bonds.state, law, cell)
     else:
         for blk in range(nblocks):
-            _contact_block(blk, opts, kin, contacts, bonds.state, law)
+            _contact_block(blk, opts, kin, contacts, bonds.state, law, cell)
 
 
 @njit(cache=True)
@@ -1138,6 +1271,18 @@ def stored_energy(position, bonds, table):
 
 
 @njit(cache=True)
+def affine_strain(cell):
+    """Frobenius norm of ``h h_ref^-1 - I`` (the affine strain since the Verlet build) [-]."""
+    h = cell.cell
+    r = cell.reference_inverse
+    f00 = h[0, 0] * r[0, 0] + h[0, 1] * r[1, 0] - 1.0
+    f01 = h[0, 0] * r[0, 1] + h[0, 1] * r[1, 1]
+    f10 = h[1, 0] * r[0, 0] + h[1, 1] * r[1, 0]
+    f11 = h[1, 0] * r[0, 1] + h[1, 1] * r[1, 1] - 1.0
+    return np.sqrt(f00 * f00 + f01 * f01 + f10 * f10 + f11 * f11)
+
+
+@njit(cache=True)
 def _settle(field):
     """Move the pending part of a ledger field into its booked part."""
     field[BOOKED] += field[PENDING]
@@ -1146,7 +1291,7 @@ def _settle(field):
 
 @njit(cache=True)
 def advance(
-    n_steps, time, opts, kin, bonds, table, contacts, law, walls, wall_law, scratch, ledger
+    n_steps, time, opts, kin, bonds, table, contacts, law, walls, wall_law, scratch, ledger, cell
 ):
     """Run up to ``n_steps`` leapfrog steps from ``time`` [s].
 
@@ -1166,6 +1311,10 @@ def advance(
     work that belongs after that time waits in the ``PENDING`` row until the next step.
     ``ledger.initial`` receives the leapfrog energy at the start of the run when
     ``opts.initial_step`` (the model's first step).
+
+    With ``opts.periodic`` the cell moves after the particle pass (`advance_cell`), and with
+    contacts the run also stops when the affine strain since the Verlet build,
+    ``|h h_ref^-1 - I|`` (Frobenius), exceeds ``opts.cell_rebuild_strain``.
     """
     done = 0
     track_energy = opts.track_energy
@@ -1187,10 +1336,12 @@ def advance(
             if has_walls:
                 ledger.wall_stored[BOOKED] = wall_stored_energy(kin, walls, wall_law)
         t_new = time + (step + 1) * opts.dt
-        particle_pass(opts, kin, bonds, contacts, walls, scratch)
-        bond_pass(t_new, opts, kin, bonds, table, scratch)
+        particle_pass(opts, kin, bonds, contacts, walls, scratch, cell)
+        if opts.periodic:
+            advance_cell(opts.dt, cell)
+        bond_pass(t_new, opts, kin, bonds, table, scratch, cell)
         if has_contacts:
-            contact_pass(opts, kin, contacts, bonds, law)
+            contact_pass(opts, kin, contacts, bonds, law, cell)
         if has_walls:
             wall_pass(opts, kin, walls, wall_law)
         done += 1
@@ -1238,5 +1389,7 @@ def advance(
             for k in range(pb.shape[0]):
                 disp2 = max(disp2, pb[k, 3])
             if disp2 > opts.rebuild_disp2:
+                return time + done * opts.dt, done, True
+            if opts.periodic and affine_strain(cell) > opts.cell_rebuild_strain:
                 return time + done * opts.dt, done, True
     return time + done * opts.dt, done, False

@@ -18,9 +18,12 @@ import scipy.sparse as sp
 from .state import HOLD_ROTATION, HOLD_X, HOLD_Y, SEPARATED, BondClassTable, Bonds, Particles
 
 
-def _bond_vectors(position, radius, bi, bj, rotation):
-    """Coefficient rows c_n, c_s, c_r of shape (nb, 6) (or (nb, 4) without rotation)."""
-    dx = position[bj] - position[bi]
+def _bond_vectors(position, radius, bi, bj, rotation, branch=None):
+    """Coefficient rows c_n, c_s, c_r of shape (nb, 6) (or (nb, 4) without rotation).
+
+    ``branch (nb, 2)`` [m], if given, replaces ``x_j - x_i`` (a periodic cell's bonds).
+    """
+    dx = position[bj] - position[bi] if branch is None else branch
     d = np.linalg.norm(dx, axis=1)
     n = dx / d[:, None]
     s = np.column_stack([-n[:, 1], n[:, 0]])
@@ -39,11 +42,15 @@ def _bond_vectors(position, radius, bi, bj, rotation):
     return d, cn, cs, cr
 
 
-def bond_blocks(particles: Particles, bonds: Bonds, k_n, k_s, k_r, rotation=True, index=None):
+def bond_blocks(
+    particles: Particles, bonds: Bonds, k_n, k_s, k_r, rotation=True, index=None, branch=None
+):
     """Per-bond element matrices ``(nb, ndof_b, ndof_b)`` and their global DOF numbers.
 
     ``k_n, k_s, k_r`` are per-class coefficient arrays (stiffness [N/m] or viscosity
     [N s/m]); separated bonds are skipped. ``index`` restricts to a slice of bonds.
+    ``branch (n_bonds, 2)`` [m], if given, holds every bond's branch vector ``d`` (the
+    bonds of a periodic cell, ``x_j + h @ image - x_i``) in place of ``x_j - x_i``.
     """
     sel = np.flatnonzero(bonds.state != SEPARATED)
     if index is not None:
@@ -51,7 +58,10 @@ def bond_blocks(particles: Particles, bonds: Bonds, k_n, k_s, k_r, rotation=True
     bi = bonds.i[sel].astype(np.int64)
     bj = bonds.j[sel].astype(np.int64)
     cls = bonds.bond_class[sel]
-    d, cn, cs, cr = _bond_vectors(particles.position, particles.radius, bi, bj, rotation)
+    d, cn, cs, cr = _bond_vectors(
+        particles.position, particles.radius, bi, bj, rotation,
+        None if branch is None else branch[sel],
+    )  # fmt: skip
     kn = np.asarray(k_n)[cls]
     ks = np.asarray(k_s)[cls]
     kr = np.asarray(k_r)[cls] * d * d
@@ -148,13 +158,14 @@ def held_dofs(particles: Particles, rotation=True) -> np.ndarray:
     return np.column_stack(cols).ravel()
 
 
-def gershgorin_rows(particles: Particles, bonds: Bonds, k_n, k_s, k_r, rotation=True):
+def gershgorin_rows(particles: Particles, bonds: Bonds, k_n, k_s, k_r, rotation=True, branch=None):
     """Gershgorin row sums of ``M^-1/2 A M^-1/2`` for a bond matrix A, one per DOF.
 
     Diagonal blocks of each particle are summed exactly before taking absolute values;
     off-diagonal blocks (one per bond) add their absolute row sums. Held DOFs have zero rows.
     Returns an array of shape ``(per n,)`` (``per`` = 3 with rotation, else 2) [1/s^2 for
-    stiffness, 1/s for damping]; `gershgorin_bound` is its maximum.
+    stiffness, 1/s for damping]; `gershgorin_bound` is its maximum. ``branch`` as in
+    `bond_blocks`.
     """
     per = 3 if rotation else 2
     n = particles.n
@@ -166,7 +177,7 @@ def gershgorin_rows(particles: Particles, bonds: Bonds, k_n, k_s, k_r, rotation=
     chunk = 1 << 17
     for start in range(0, nb_live, chunk):
         blocks, dofs = bond_blocks(
-            particles, bonds, k_n, k_s, k_r, rotation, index=slice(start, start + chunk)
+            particles, bonds, k_n, k_s, k_r, rotation, slice(start, start + chunk), branch
         )
         scaled = blocks * inv_sqrt_m[dofs][:, :, None] * inv_sqrt_m[dofs][:, None, :]
         pi = dofs[:, 0] // per
@@ -194,12 +205,15 @@ def max_row_with_extra(rows, particles: Particles, rotation=True, extra=None) ->
     return float(rows.max()) if rows.size else 0.0
 
 
-def gershgorin_bound(particles: Particles, bonds: Bonds, k_n, k_s, k_r, rotation=True, extra=None):
+def gershgorin_bound(
+    particles: Particles, bonds: Bonds, k_n, k_s, k_r, rotation=True, extra=None, branch=None
+):
     """Upper bound on the largest eigenvalue of ``M^-1/2 A M^-1/2`` for a bond matrix A.
 
     The largest `gershgorin_rows` entry; ``extra`` (n,) [same unit] is added to the rows of
     each particle's free translational DOFs (a per-particle stiffness the bond matrix does not
     hold, e.g. the pore fluid's). Returns the bound [1/s^2 for stiffness, 1/s for damping].
+    ``branch`` as in `bond_blocks`.
     """
-    rows = gershgorin_rows(particles, bonds, k_n, k_s, k_r, rotation)
+    rows = gershgorin_rows(particles, bonds, k_n, k_s, k_r, rotation, branch)
     return max_row_with_extra(rows, particles, rotation, extra)

@@ -15,10 +15,12 @@ from typing import NamedTuple
 import numpy as np
 
 from particle_lattice.geometry import Packing, find_bonds, morton_order
+from particle_lattice.geometry.periodic import find_periodic_bonds, wrap_into_cell
 
 from . import _kernels, _kernels_setup
 from ._kernels import BOOKED, PENDING
 from .contacts import ContactLaw, ContactState, Wall, contact_omega2_bound
+from .periodic import PeriodicCell, checked_bond_image, periodic_contact_state
 from .state import (
     HOLD_ALL,
     HOLD_ROTATION,
@@ -228,6 +230,14 @@ class LatticeModel:
         Out-of-plane thickness of the sheet ``t`` [m] (> 0) that the particle masses were made
         with (`from_packing` sets it); needed by whatever turns pressures or stresses into
         forces on the particles (the pore fluid of `coupling.Simulation`).
+    periodic : PeriodicCell or None
+        A periodic cell (docs/periodic.md): the particles live in the cell ``h`` and its
+        images, deformed by its velocity gradient ``L``; ``particles.velocity`` is then the
+        fluctuation about the affine field ``L x``. Not with walls or ``track_energy``.
+        Fixed at construction (the cell's ``L`` may change: `set_velocity_gradient`).
+    bond_image : array (n_bonds, 2) of int or None
+        With ``periodic``: the image of each bond, ``d = x_j + h @ bond_image[b] - x_i``
+        (`geometry.find_periodic_bonds`, in the order of ``bonds``); None: all zero.
 
     Attributes
     ----------
@@ -277,6 +287,7 @@ class LatticeModel:
         "_grace_until",
         "_bond_scale",
         "_geometric_strain",
+        "_cell",
     )
 
     def __init__(
@@ -298,6 +309,8 @@ class LatticeModel:
         skin: float | None = None,
         time: float = 0.0,
         thickness: float | None = None,
+        periodic: PeriodicCell | None = None,
+        bond_image=None,
     ):
         if not isinstance(particles, Particles):
             raise TypeError(f"particles must be solid.Particles, got {type(particles).__name__}")
@@ -360,6 +373,28 @@ class LatticeModel:
             if contact_law is None:
                 raise ValueError("walls need a wall_law or a contact_law")
             wall_law = contact_law
+        self._cell = None
+        if periodic is not None:
+            if not isinstance(periodic, PeriodicCell):
+                raise TypeError(
+                    f"periodic must be a solid.PeriodicCell or None, got {type(periodic).__name__}"
+                )
+            if walls:
+                raise ValueError("a periodic cell has no walls: give walls=() with periodic")
+            if track_energy:
+                raise ValueError(
+                    "track_energy is not available with a periodic cell (the ledger does not "
+                    "book the work of the cell's deformation); give track_energy=False"
+                )
+            self._cell = _kernels.CellArrays(
+                cell=periodic.cell.copy(),
+                velocity_gradient=periodic.velocity_gradient.copy(),
+                bond_image=checked_bond_image(bond_image, nb),
+                contact_image=np.zeros((0, 2)),
+                reference_inverse=np.linalg.inv(periodic.cell),
+            )
+        elif bond_image is not None:
+            raise ValueError("bond_image needs a periodic cell (periodic=solid.PeriodicCell(...))")
         self._walls_list = walls
         self._contact_law = contact_law
         self._wall_law = wall_law
@@ -444,6 +479,45 @@ class LatticeModel:
         options.setdefault("thickness", thickness)
         return cls(particles, bonds, BondClassTable.from_classes(classes), **options)
 
+    @classmethod
+    def from_periodic_packing(
+        cls,
+        packing: Packing,
+        cell,
+        bond_class: BondClass | list[BondClass],
+        density: float,
+        thickness: float,
+        gap_tolerance: float = 1e-6,
+        reorder: bool = True,
+        velocity_gradient=None,
+        **options,
+    ) -> LatticeModel:
+        """A periodic cell of a packing, its touching disks bonded across the boundary too.
+
+        As `from_packing` (Morton order with ``reorder``, ``model.particles.id`` the index
+        in ``packing``), with the bonds and images of `geometry.find_periodic_bonds` in the
+        cell matrix ``cell`` (2, 2) [m] and the velocity gradient ``velocity_gradient``
+        (2, 2) [1/s] (default zero; `set_velocity_gradient` changes it). Positions are first
+        mapped into the cell. ``options`` are those of `LatticeModel` (no walls, no
+        ``track_energy``). docs/periodic.md.
+        """
+        periodic = PeriodicCell(cell, velocity_gradient)
+        wrapped, _ = wrap_into_cell(packing.position, periodic.cell)
+        packing = Packing(wrapped, packing.radius)
+        order = morton_order(packing.position) if reorder else np.arange(packing.n)
+        packing = packing.subset(order)
+        classes = bond_class if isinstance(bond_class, list | tuple) else [bond_class]
+        particles = Particles.from_packing(packing, density, thickness)
+        particles.id = np.asarray(order, dtype=np.int64).copy()
+        pairs, image = find_periodic_bonds(packing, periodic.cell, gap_tolerance)
+        bonds = Bonds.from_pairs(pairs)
+        # from_pairs keeps i < j, so each bond's image is that of its row of the pair list
+        options.setdefault("thickness", thickness)
+        return cls(
+            particles, bonds, BondClassTable.from_classes(classes), periodic=periodic,
+            bond_image=image[bonds.id], **options,
+        )  # fmt: skip
+
     def _rebuild_topology(self, vis_prev=None) -> None:
         """Gather, scratch and per-block arrays for the current particles and bonds."""
         offsets, entries = _kernels_setup.build_csr(self.particles.n, self.bonds.i, self.bonds.j)
@@ -510,6 +584,109 @@ class LatticeModel:
     def viscous(self) -> bool:
         """Whether viscous bond forces are computed."""
         return bool(self._viscosity and self.classes.viscous)
+
+    # --- the periodic cell (docs/periodic.md) -------------------------------------------------
+    @property
+    def periodic(self) -> bool:
+        """Whether the model is a periodic cell (fixed at construction)."""
+        return self._cell is not None
+
+    @property
+    def cell(self) -> np.ndarray:
+        """The current cell matrix ``h = [a1 a2]`` (2, 2) [m] (a copy); periodic models only."""
+        return self._periodic_cell().cell.copy()
+
+    @property
+    def velocity_gradient(self) -> np.ndarray:
+        """The cell's velocity gradient ``L`` (2, 2) [1/s] (a copy); periodic models only."""
+        return self._periodic_cell().velocity_gradient.copy()
+
+    def set_velocity_gradient(self, velocity_gradient) -> None:
+        """Set the velocity gradient ``L`` (2, 2) [1/s] of the periodic cell.
+
+        From the next step the cell deforms as ``dh/dt = L h`` and every particle follows the
+        affine field ``L x`` plus its own (fluctuation) velocity; a constant ``L`` is a
+        constant strain rate. The velocities are not changed: the affine field changes for
+        every particle at once. A large ``|L| dt`` is refused (above 1e-2 per step).
+        """
+        cell = self._periodic_cell()
+        lg = PeriodicCell(cell.cell, velocity_gradient).velocity_gradient
+        rate = float(np.abs(lg).max()) * self._time_step
+        if rate > 1e-2:
+            raise ValueError(
+                f"velocity_gradient {lg.tolist()} [1/s] strains the cell by {rate:.3g} per step "
+                f"(time_step {self._time_step:.6g} s); the allowed range is |L| dt <= 1e-2"
+            )
+        cell.velocity_gradient[:] = lg
+
+    def cell_stress(self) -> np.ndarray:
+        """Homogenised stress of the periodic cell (2, 2) [Pa], positive in tension.
+
+        ``sigma_ab = 1 / (A t) sum d_a F_b`` over the bonds and the touching contacts (the
+        forces of the last evaluation, viscous parts included), ``d = x_j + h @ image - x_i``
+        the branch vector, ``F`` the force of j on i, ``A = det h`` the cell area and ``t`` the
+        thickness (docs/periodic.md). Not symmetrised (the antisymmetric part is the torque
+        balance residual, zero in equilibrium).
+        """
+        cell = self._periodic_cell()
+        if self.thickness is None:
+            raise ValueError("cell_stress needs the model's thickness (LatticeModel(thickness=))")
+        if not self._primed:
+            self.prime()
+        area = float(np.linalg.det(cell.cell))
+        out = self._scratch.bond_out
+        sigma = self._bond_branch().T @ out[:, :2]
+        c = self.contacts
+        if c.n:
+            sigma += self._contact_branch().T @ c.out[:, :2]
+        return sigma / (area * self.thickness)
+
+    def _periodic_cell(self) -> _kernels.CellArrays:
+        if self._cell is None:
+            raise ValueError("this model has no periodic cell (LatticeModel(periodic=...))")
+        return self._cell
+
+    def _cell_arrays(self) -> _kernels.CellArrays:
+        return _NO_CELL if self._cell is None else self._cell
+
+    def _bond_branch(self) -> np.ndarray:
+        """Branch vectors ``x_j (+ h @ image) - x_i`` (n_bonds, 2) [m] of the bonds."""
+        p, b = self.particles, self.bonds
+        d = p.position[b.j] - p.position[b.i]
+        if self._cell is not None:
+            d += self._cell.bond_image @ self._cell.cell.T
+        return d
+
+    def _contact_branch(self) -> np.ndarray:
+        """Branch vectors (n_contacts, 2) [m] of the Verlet pairs."""
+        p, c = self.particles, self.contacts
+        d = p.position[c.j] - p.position[c.i]
+        if self._cell is not None:
+            d += self._cell.contact_image @ self._cell.cell.T
+        return d
+
+    def _wrap_into_cell(self) -> None:
+        """Map the particles that left the cell back into it; their pairs' images follow.
+
+        ``x = x' + h s``: a bond or contact ``(i, j)`` keeps its branch vector with the image
+        ``k + s_j - s_i``, and the Verlet reference positions move by ``h_ref s``.
+        """
+        cell = self._cell
+        p = self.particles
+        if cell is None or not p.n:
+            return
+        wrapped, shift = wrap_into_cell(p.position, cell.cell)
+        if not shift.any():
+            return
+        p.position[:] = wrapped
+        b = self.bonds
+        if b.n:
+            cell.bond_image[:] += shift[b.j] - shift[b.i]
+        c = self.contacts
+        if c.n:
+            cell.contact_image[:] += shift[c.j] - shift[c.i]
+            h_ref = np.linalg.inv(cell.reference_inverse)
+            c.reference_position[:] -= shift @ h_ref.T
 
     # --- options that may change between steps ----------------------------------------------
     @property
@@ -590,6 +767,7 @@ class LatticeModel:
         parts = self._gershgorin.parts(
             self.particles, self.bonds, table, self._rotation, self.viscous,
             keep=table is self.classes,
+            branch=None if self._cell is None else self._bond_branch(),
         )  # fmt: skip
         # local damping amplifies the force of the highest mode up to (1 + alpha) F:
         # the leapfrog limit becomes 2 / sqrt((1 + alpha) omega_max^2)
@@ -807,6 +985,8 @@ class LatticeModel:
             done = self._advance(chunk) if chunk > 0 else 0
             remaining -= done
             self._apply_wall_events()
+            if self._cell is not None:
+                self._wrap_into_cell()
             self.check()
 
     def _steps_to_next_wall_event(self) -> int:
@@ -851,6 +1031,12 @@ class LatticeModel:
             initial_step=self.step_count == 0,
             has_bonds=self.bonds.n > 0,
             has_external=bool(p.external_force.any() or p.external_torque.any()),
+            periodic=self._cell is not None,
+            # with periodic contacts: the list is rebuilt when the affine strain since the last
+            # build could have closed 0.2 skin of a listed gap (2 r_max + skin long at most)
+            cell_rebuild_strain=(
+                0.2 * self._skin / (2.0 * float(p.radius.max()) + self._skin) if p.n else 0.0
+            ),
         )
 
     def _kinematics(self) -> _kernels.Kinematics:
@@ -915,25 +1101,40 @@ class LatticeModel:
         """
         opts = self._options(dt, parallel)
         bonds = self._bond_arrays()
-        _kernels.bond_pass(self.time, opts, self._kinematics(), bonds, self.classes, self._scratch)
+        _kernels.bond_pass(
+            self.time, opts, self._kinematics(), bonds, self.classes, self._scratch,
+            self._cell_arrays(),
+        )  # fmt: skip
         return self._scratch.bond_out
 
     def _rebuild_contacts(self) -> None:
         """Rebuild the Verlet list (history kept) and form its forces at the current time."""
         t0 = _time.perf_counter()
         p = self.particles
-        c = ContactState.build(
-            p.position,
-            p.radius,
-            self._skin,
-            self.bonds,
-            self.contacts,
-            self._track_energy,
-            rolling=self._c_params.k_roll > 0.0,
-        )
+        if self._cell is None:
+            c = ContactState.build(
+                p.position,
+                p.radius,
+                self._skin,
+                self.bonds,
+                self.contacts,
+                self._track_energy,
+                rolling=self._c_params.k_roll > 0.0,
+            )
+        else:
+            self._wrap_into_cell()
+            c, image = periodic_contact_state(
+                p.position, p.radius, self._skin, self.bonds, self._cell, self.contacts,
+                rolling=self._c_params.k_roll > 0.0,
+            )  # fmt: skip
+            self._cell = self._cell._replace(
+                contact_image=image, reference_inverse=np.linalg.inv(self._cell.cell)
+            )
         opts = self._options(0.0, self._use_parallel())
         kin = self._kinematics()
-        _kernels.contact_pass(opts, kin, c, self._bond_arrays(), self._c_params)
+        _kernels.contact_pass(
+            opts, kin, c, self._bond_arrays(), self._c_params, self._cell_arrays()
+        )
         self.contacts = c
         if self._walls_list:
             self._update_wall_near()
@@ -981,6 +1182,7 @@ class LatticeModel:
             self._w_params,
             self._scratch,
             self._ledger,
+            self._cell_arrays(),
         )
         self.step_count += done
         if rebuild:
@@ -1010,15 +1212,19 @@ class LatticeModel:
         out = dict.fromkeys(("particles", "bonds", "contacts", "walls", "rebuild"), 0.0)
         clock = _time.perf_counter
         for _ in range(steps):
-            kin, bonds = self._kinematics(), self._bond_arrays()
+            kin, bonds, cell = self._kinematics(), self._bond_arrays(), self._cell_arrays()
             t_new = self.time + self._time_step
             t0 = clock()
-            _kernels.particle_pass(opts, kin, bonds, self.contacts, self._walls, self._scratch)
+            _kernels.particle_pass(
+                opts, kin, bonds, self.contacts, self._walls, self._scratch, cell
+            )
+            if opts.periodic:
+                _kernels.advance_cell(opts.dt, cell)
             t1 = clock()
-            _kernels.bond_pass(t_new, opts, kin, bonds, self.classes, self._scratch)
+            _kernels.bond_pass(t_new, opts, kin, bonds, self.classes, self._scratch, cell)
             t2 = clock()
             if opts.has_contacts:
-                _kernels.contact_pass(opts, kin, self.contacts, bonds, self._c_params)
+                _kernels.contact_pass(opts, kin, self.contacts, bonds, self._c_params, cell)
             t3 = clock()
             if opts.has_walls:
                 _kernels.wall_pass(opts, kin, self._walls, self._w_params)
@@ -1029,8 +1235,9 @@ class LatticeModel:
             out["bonds"] += t2 - t1
             out["contacts"] += t3 - t2
             out["walls"] += t4 - t3
-            if opts.has_contacts and self._scratch.particle_blocks[:, 3].max(initial=0.0) > (
-                opts.rebuild_disp2
+            if opts.has_contacts and (
+                self._scratch.particle_blocks[:, 3].max(initial=0.0) > opts.rebuild_disp2
+                or (opts.periodic and _kernels.affine_strain(cell) > opts.cell_rebuild_strain)
             ):
                 t5 = clock()
                 self._rebuild_contacts()
@@ -1186,7 +1393,7 @@ class LatticeModel:
             return
         self._geometric_strain = 1.1 * worst
         fn, _ = self.bond_normal_shear()
-        length = np.linalg.norm(p.position[b.j] - p.position[b.i], axis=1)
+        length = np.linalg.norm(self._bond_branch(), axis=1)
         live = b.state != SEPARATED
         geo = np.zeros(self.classes.n_classes)
         np.maximum.at(geo, b.bond_class[live], np.maximum(fn[live], 0.0) / length[live])
@@ -1208,6 +1415,8 @@ class LatticeModel:
     def stored_energy(self) -> float:
         """Elastic energy in the bonds [J]."""
         position = self.particles.position
+        if self._cell is not None:
+            return _periodic_bond_energy(self)
         return float(_kernels.stored_energy(position, self._bond_arrays(), self.classes))
 
     def contact_stored_energy(self) -> float:
@@ -1215,7 +1424,9 @@ class LatticeModel:
         k = self.contacts
         kin = self._kinematics()
         total = 0.0
-        if self._contact_law is not None and k.n:
+        if self._contact_law is not None and k.n and self._cell is not None:
+            total += _periodic_contact_energy(self)
+        elif self._contact_law is not None and k.n:
             total += _kernels.contact_stored_energy(kin, k, self.bonds.state, self._c_params)
         if self._walls_list:
             total += _kernels.wall_stored_energy(kin, self._walls, self._w_params)
@@ -1296,8 +1507,8 @@ class LatticeModel:
 
     def bond_normal_shear(self) -> tuple[np.ndarray, np.ndarray]:
         """Stored elastic normal (tension > 0) and shear force of every bond [N]."""
-        p, b = self.particles, self.bonds
-        dx = p.position[b.j] - p.position[b.i]
+        b = self.bonds
+        dx = self._bond_branch()
         n = dx / np.linalg.norm(dx, axis=1)[:, None]
         fn = np.einsum("ij,ij->i", b.force, n)
         fs = -b.force[:, 0] * n[:, 1] + b.force[:, 1] * n[:, 0]
@@ -1306,7 +1517,7 @@ class LatticeModel:
     def bond_geometry(self) -> BondGeometry:
         """Length, opening and elastic stretch of every bond now (`BondGeometry`)."""
         p, b = self.particles, self.bonds
-        length = np.linalg.norm(p.position[b.j] - p.position[b.i], axis=1)
+        length = np.linalg.norm(self._bond_branch(), axis=1)
         opening = length - p.radius[b.i] - p.radius[b.j]
         fn, _ = self.bond_normal_shear()
         return BondGeometry(length, opening, fn / self.classes.kn[b.bond_class])
@@ -1360,6 +1571,11 @@ class LatticeModel:
         ``old_of_new`` is a subset (removal) or a permutation (reorder); every per-particle,
         per-bond, per-contact and per-wall-contact array follows.
         """
+        if self._cell is not None:
+            raise ValueError(
+                "reorder and remove_particles are not available for a periodic cell (its "
+                "images do not follow a renumbering yet); order the packing before construction"
+            )
         n_old = self.particles.n
         new_of_old = np.full(n_old, -1, dtype=np.int64)
         new_of_old[old_of_new] = np.arange(old_of_new.size)
@@ -1397,6 +1613,46 @@ class LatticeModel:
             self._extra_omega2 = self._extra_omega2[old_of_new].copy()
         self._rebuild_topology(vis_prev)
         self._intact_at_check = int(np.count_nonzero(self.bonds.state == INTACT))
+
+
+_NO_CELL = _kernels.no_cell()  # what the kernels receive without a periodic cell (never read)
+
+
+def _periodic_bond_energy(model: LatticeModel) -> float:
+    """Elastic energy [J] of the non-separated bonds of a periodic cell (their branch vectors)."""
+    b, t = model.bonds, model.classes
+    live = b.state != SEPARATED
+    if not live.any():
+        return 0.0
+    d = model._bond_branch()[live]
+    length2 = np.einsum("ij,ij->i", d, d)
+    n = d / np.sqrt(length2)[:, None]
+    f = b.force[live]
+    fn = np.einsum("ij,ij->i", f, n)
+    fs = -f[:, 0] * n[:, 1] + f[:, 1] * n[:, 0]
+    k = b.bond_class[live]
+    energy = 0.5 * fn**2 / t.kn[k]
+    ks, kr = t.ks[k], t.kr[k]
+    energy += np.where(ks > 0, 0.5 * fs**2 / np.where(ks > 0, ks, 1.0), 0.0)
+    moment2 = b.moment[live] ** 2
+    energy += np.where(kr > 0, 0.5 * moment2 / (np.where(kr > 0, kr, 1.0) * length2), 0.0)
+    return float(energy.sum())
+
+
+def _periodic_contact_energy(model: LatticeModel) -> float:
+    """Elastic energy [J] of the touching contacts of a periodic cell."""
+    p, c, law = model.particles, model.contacts, model._c_params
+    bond_state = model.bonds.state
+    touching = c.bond < 0
+    if bond_state.size:
+        touching |= bond_state[np.maximum(c.bond, 0)] == SEPARATED
+    delta = p.radius[c.i] + p.radius[c.j] - np.linalg.norm(model._contact_branch(), axis=1)
+    touching &= delta > 0
+    energy = 0.5 * law.kn * float(np.sum(delta[touching] ** 2))
+    energy += 0.5 * law.inv_ks * float(np.sum(c.shear_force[touching] ** 2))
+    if c.rolling_moment.size:
+        energy += 0.5 * law.inv_k_roll * float(np.sum(c.rolling_moment[touching] ** 2))
+    return energy
 
 
 def _new_walls(

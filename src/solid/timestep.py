@@ -49,18 +49,26 @@ def stable_time_step(
 
 
 def gershgorin_parts(
-    particles: Particles, bonds: Bonds, table: BondClassTable, rotation=True, viscous=True
+    particles: Particles,
+    bonds: Bonds,
+    table: BondClassTable,
+    rotation=True,
+    viscous=True,
+    branch=None,
 ) -> tuple[np.ndarray, float]:
     """(stiffness rows of `solid.linear.gershgorin_rows`, damping-rate bound [1/s]).
 
     What `stable_time_step` needs from the bonds; a caller that adds a changing per-particle
     stiffness keeps these and calls `limit_from_parts` (the bond pass costs seconds at 10^5
-    particles, the addition microseconds).
+    particles, the addition microseconds). ``branch (n_bonds, 2)`` [m]: the bonds' branch
+    vectors in a periodic cell (`solid.linear.bond_blocks`), None for ``x_j - x_i``.
     """
-    rows = gershgorin_rows(particles, bonds, table.kn, table.ks, table.kr, rotation)
+    rows = gershgorin_rows(particles, bonds, table.kn, table.ks, table.kr, rotation, branch)
     rate = 0.0
     if viscous and table.viscous:
-        rate = gershgorin_bound(particles, bonds, table.eta_n, table.eta_s, table.eta_r, rotation)
+        rate = gershgorin_bound(
+            particles, bonds, table.eta_n, table.eta_s, table.eta_r, rotation, branch=branch
+        )
     return rows, rate
 
 
@@ -92,15 +100,16 @@ class GershgorinCache:
         self._key = None
         self._parts = None
 
-    def parts(self, particles, bonds, table, rotation, viscous, keep=True):
+    def parts(self, particles, bonds, table, rotation, viscous, keep=True, branch=None):
         """`gershgorin_parts` of the arguments, from the cache when they are the same objects.
 
-        ``keep=False`` computes without replacing what is kept (a trial table).
+        ``keep=False`` computes without replacing what is kept (a trial table); ``branch`` as
+        in `gershgorin_parts` (not part of the key: the owner clears the cache).
         """
         key = (table, bonds, rotation, viscous)
         if self._key is not None and all(a is b for a, b in zip(self._key, key, strict=True)):
             return self._parts
-        parts = gershgorin_parts(particles, bonds, table, rotation, viscous)
+        parts = gershgorin_parts(particles, bonds, table, rotation, viscous, branch)
         if keep:
             self._key, self._parts = key, parts
         return parts
