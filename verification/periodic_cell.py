@@ -20,16 +20,19 @@ radius 0.01 m, thickness 0.02 m):
    over its interior, the cell over everything). The mean coordination (all disks of the
    cell, the interior disks of the patch) is reported with them. Report only; the measured
    convergence is in docs/periodic.md.
-3. *Strength* of one random cell (16 mean diameters, seed 0) with breakable bonds (tensile
-   force ``f_T = 1e-4 Kn 2 r_mean``, cohesion ``2 f_T``, friction 30 deg) and contacts:
+3. *Strength* of one random cell (16 mean diameters, 12 at the small size; seed 0) with
+   breakable bonds (tensile force ``f_T = 1e-4 Kn 2 r_mean``, cohesion ``2 f_T``, friction
+   30 deg) and contacts:
    `solid.strain_test` in uniaxial stress along x, ``sigma_yy`` held at zero by the servo on
    the cell, in tension and in compression, at a strain of 4e-8 per step (small) or at 2e-8
    and 1e-8 per step (full: the quasi-static check); the peak stress and the strain at the
    peak. Report only.
 
-Expected runtime (2-core machine, numba cache warm): small (cells of 10 and 16 mean
+Expected runtime (2-core machine, numba cache warm): small (cells of 8 and 12 mean
 diameters, 2 seeds, with the walled patch at the same sizes; the strength paths) about
-15 s; full (10, 20, 40, 80 mean diameters, 5 seeds) some minutes.
+10 s; full (10, 20, 40, 80 mean diameters, 5 seeds) about half an hour (an estimate: 10, 20
+and 40 diameters with the full strength paths took 8 minutes on the loaded machine, and a
+cell of twice the side costs about 8 times as much).
 """
 
 from __future__ import annotations
@@ -49,7 +52,7 @@ from .patch_random import QUANTITIES, RADIUS_MAX, RADIUS_MIN, measure_sample, yo
 
 CASE = "periodic_cell"
 
-SIZES = {"small": ((10, 16), (0, 1)), "full": ((10, 20, 40, 80), (0, 1, 2, 3, 4))}
+SIZES = {"small": ((8, 12), (0, 1)), "full": ((10, 20, 40, 80), (0, 1, 2, 3, 4))}
 LATTICE_N = 12  # disks per row and rows of the periodic lattice
 LATTICE_STRAIN = 1e-12
 LATTICE_TOLERANCE = 1e-10
@@ -58,7 +61,7 @@ RAMP_STEPS = 200
 RELAX_CHUNK = 250
 RELAX_TOLERANCE = 1e-9  # relative stress change per chunk that ends the relaxation
 DAMPING = 0.7
-STRENGTH_SIDE = 16  # mean diameters
+STRENGTH_SIDE = {"small": 12, "full": 16}  # mean diameters
 # (strain per step, final tensile strain, final compressive strain) [-]; full runs repeat the
 # test at half the rate (the quasi-static check)
 STRENGTH_PATH = {"small": ((4e-8,), 2e-4, 1e-3), "full": ((2e-8, 1e-8), 4e-4, 3e-3)}
@@ -142,7 +145,7 @@ def measure_cell(side_diameters: int, seed: int, micro, bc) -> dict:
 
 def strength(micro, size: str) -> list[tuple[str, float, dict]]:
     """Peaks of one breakable random cell in uniaxial stress (tension, compression)."""
-    side = STRENGTH_SIDE * 2.0 * RADIUS
+    side = STRENGTH_SIDE[size] * 2.0 * RADIUS
     packing, cell = periodic_random_packing(side, side, RADIUS_MIN, RADIUS_MAX, seed=0)
     f_t = 1e-4 * micro.kn * 2.0 * RADIUS
     bc = solid.BondClass(
@@ -168,7 +171,7 @@ def strength(micro, size: str) -> list[tuple[str, float, dict]]:
         )  # fmt: skip
         peak, at = result.peak((0, 0))
         params = {
-            "cell_mean_diameters": STRENGTH_SIDE, "seed": 0, "particles": packing.n,
+            "cell_mean_diameters": STRENGTH_SIDE[size], "seed": 0, "particles": packing.n,
             "tensile_force_N": f_t, "cohesion_force_N": 2 * f_t, "friction_deg": 30.0,
             "strain_per_step": strain_per_step, "final_strain": sign * final,
             "strain_at_peak": at, "intact_at_end": float(result.intact_fraction[-1]),
