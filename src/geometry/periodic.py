@@ -110,23 +110,25 @@ def periodic_pairs(position, cell, cutoff: float) -> tuple[np.ndarray, np.ndarra
     if found.size == 0:
         return empty, empty.copy()
     a, b = found[:, 0], found[:, 1]
-    # keep the pairs with an end in the cell proper, as seen from that end
+    # a pair of two originals is found once; a pair of an original and an image is found
+    # twice (i with the image of j, and j with the image of i, both within the margin): keep
+    # the one seen from the smaller index. Pairs of two images repeat pairs of originals.
     a_real = a < n
     b_real = b < n
-    keep = a_real | b_real
-    a, b, a_real = a[keep], b[keep], a_real[keep]
     first = np.where(a_real, a, b)
     other = np.where(a_real, b, a)
     i = owner[first]
     j = owner[other]
+    keep = (a_real & b_real) | ((a_real ^ b_real) & (i < j))
+    first, other, i, j = first[keep], other[keep], i[keep], j[keep]
     k = images[other] - images[first]
     # the branch vector between the original (unwrapped) positions
     k = k - shift[j] + shift[i]
-    swap = i > j
+    swap = i > j  # only pairs of two originals
     i, j = np.where(swap, j, i), np.where(swap, i, j)
     k = np.where(swap[:, None], -k, k)
-    rows = np.unique(np.column_stack([i, j, k]), axis=0)
-    rows = rows[rows[:, 0] != rows[:, 1]]
+    order = np.lexsort((j, i))
+    rows = np.column_stack([i, j, k])[order]
     d = x[rows[:, 1]] + rows[:, 2:] @ h.T - x[rows[:, 0]]
     rows = rows[np.einsum("ij,ij->i", d, d) < cutoff * cutoff]
     return np.ascontiguousarray(rows[:, :2]), np.ascontiguousarray(rows[:, 2:])
