@@ -33,7 +33,7 @@ def _rock(scale: float = 1.0, seed: int = 3) -> labtests.Rock:
 
 @pytest.fixture(scope="module")
 def ucs():
-    return labtests.uniaxial_compression(_rock(), 12 * R, 24 * R)
+    return labtests.uniaxial_compression(_rock(), 12 * R, 24 * R, check_rate=True)
 
 
 def test_peak_scales_with_the_bond_strengths(ucs):
@@ -46,7 +46,9 @@ def test_peak_scales_with_the_bond_strengths(ucs):
     # contacts close at fixed gaps, not at scaled ones: the moduli agree less closely
     assert strong.young == pytest.approx(ucs.young, rel=0.05)
     assert strong.poisson == pytest.approx(ucs.poisson, abs=0.02)
-    assert ucs.platen_mismatch < 0.02  # quasi-static: the platens carry the same force
+    # quasi-static: the platens carry the same force, half the rate gives the same peak
+    assert ucs.platen_mismatch < 0.02
+    assert abs(ucs.peak_change_half_rate) < 0.02
     assert ucs.cracks_at_peak["tensile"] + ucs.cracks_at_peak["shear"] > 0
 
 

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from particle_lattice import solid
+from particle_lattice import geometry, solid
 
 from . import _dynamics as dyn
 
@@ -38,6 +38,17 @@ def no_bonds() -> tuple[solid.Bonds, solid.BondClassTable]:
     """An empty bond set and a one-class table (for contact-only models)."""
     bonds = solid.Bonds.from_pairs(np.zeros((0, 2), dtype=np.int64))
     return bonds, solid.BondClassTable.from_classes([solid.BondClass(1.0, 1.0)])
+
+
+def random_disc(n_diameters: float, flat_deg: float = 10.0, seed: int = 1) -> geometry.Packing:
+    """A disc of diameter ``n_diameters * 2 RADIUS`` cut from a random packing, centred at 0.
+
+    `coupling.labtests.disc_specimen` of `lab_rock` ``("random", seed)``: radii 0.8-1.2
+    ``RADIUS``, flats at ``|y| = (D/2) cos(flat_deg)`` (none at 0).
+    """
+    from particle_lattice.coupling import labtests
+
+    return labtests.disc_specimen(lab_rock("random", seed), n_diameters * 2.0 * RADIUS, flat_deg)
 
 
 def lab_rock(packing: str = "triangular", seed: int = 1):

@@ -19,15 +19,18 @@ early for that. A lattice's effective width differs from its caliper width by a 
 each side (docs/calibration.md), which the callers that compare with a closed form correct.
 
 Loading: the top platen moves down at ``strain_rate * height`` (the Brazilian disc at
-``strain_rate * D``), the bottom one is fixed, the specimen has local damping (dynamic
-relaxation, docs/solid.md) and no gravity. A test is quasi-static when the platen forces agree
-(`LabResult.platen_mismatch`, the relative difference of the top and bottom forces at the peak)
-and the peak does not depend on the rate: ``check_rate=True`` runs the test again at half the
-rate and records the relative change of the peak (`LabResult.peak_change_half_rate`).
+``strain_rate * D``), reached by a linear ramp over `RAMP_STEPS` steps; the bottom one is
+fixed; the specimen has local damping (dynamic relaxation, docs/solid.md) and no gravity. A
+test is quasi-static when the platen forces agree (`LabResult.platen_mismatch`, the relative
+difference of the top and bottom forces at the peak) and the peak does not depend on the rate:
+``check_rate=True`` runs the test again at half the rate and records the relative change of
+the peak (`LabResult.peak_change_half_rate`).
 """
 
 from __future__ import annotations
 
+import functools
+import inspect
 import math
 import time as _time
 from dataclasses import dataclass, field, replace
@@ -208,15 +211,14 @@ def disc_specimen(rock: Rock, diameter: float, flat_deg: float = 10.0) -> geomet
     """The disks of a disc of ``diameter`` [m] with loading flats, centred at the origin.
 
     The disks whose whole area lies inside the circle and between the flats at
-    ``|y| = (D/2) cos(flat_deg)`` are kept from a square of side ``D + 4 r_max`` of ``rock``'s
+    ``|y| = (D/2) cos(flat_deg)`` are kept from a square of side ``D + 4 r_mean`` of ``rock``'s
     packing centred on its mean disk position (the flats spread the platen load over a few
     disks).
     """
     diameter = _check_positive("diameter", diameter, " [m]")
     if not (0.0 <= float(flat_deg) < 45.0):
         raise ValueError(f"flat_deg must be in [0, 45) [deg], got {flat_deg!r}")
-    r_max = rock.packing.radius_max if rock.random else float(rock.packing.radius)
-    side = diameter + 4.0 * r_max
+    side = diameter + 4.0 * rock.mean_radius
     pk = rectangle_specimen(rock, side, side)
     pos = pk.position - pk.position.mean(axis=0)
     r = pk.radius
@@ -327,6 +329,23 @@ def _platens(pk: geometry.Packing, sides: bool):
     return walls, (left, right, bottom, top)
 
 
+#: Steps over which the loading platen's speed rises linearly from 0 (tens of wave transits of
+#: a specimen of a few tens of disks): a platen started at full speed gives the specimen a
+#: kick whose waves read in the first 1e-4 of strain (E read 5 % low at the first bond yield).
+RAMP_STEPS = 2000
+
+
+class _Ramp:
+    """The loading platen (wall 0) moving down at ``speed`` [m/s], reached over `RAMP_STEPS`."""
+
+    def __init__(self, model, speed: float):
+        self.model, self.speed, self.start = model, speed, model.step_count
+
+    def update(self) -> None:
+        f = min(1.0, (self.model.step_count - self.start) / RAMP_STEPS)
+        self.model.set_wall_velocity(0, (0.0, -f * self.speed))
+
+
 class _Frame:
     """The walls around a rectangle: stresses on them and, for a biaxial test, the servo.
 
@@ -394,7 +413,7 @@ class _Frame:
             model.set_wall_velocity(k, (0.0, sign * v))
 
 
-def _load(model, frame: _Frame, ext: _Extensometer, stop_fraction, max_strain, chunk):
+def _load(model, frame: _Frame, ext: _Extensometer, stop_fraction, max_strain, chunk, ramp):
     """Load until the post-peak drop; returns ``(curve, k_peak, k_first_yield, mismatch, cracks)``.
 
     The measure whose peak is sought is the axial stress (uniaxial) or the deviatoric stress
@@ -409,6 +428,7 @@ def _load(model, frame: _Frame, ext: _Extensometer, stop_fraction, max_strain, c
     key = "deviatoric_stress" if confined else "stress"
     peak, k_peak, first, mismatch, cracks_peak = -math.inf, 0, None, math.nan, {}
     while model.step_count < _MAX_STEPS:
+        ramp.update()
         model.step(chunk)
         s_top, s_bot, s_lat = frame.stresses(model)
         if confined:
@@ -461,6 +481,30 @@ def _finish(test, model, curve, key, found, t0, speed, confining, strain_key) ->
 # tests
 
 
+def _rate_checked(test):
+    """Give ``test`` the keyword ``check_rate`` (default False).
+
+    With ``check_rate=True`` the test runs again at half the strain rate (and twice the steps
+    between samples) and the result records the relative change of the peak
+    (`LabResult.peak_change_half_rate`).
+    """
+
+    @functools.wraps(test)
+    def run(*args, check_rate: bool = False, **kwargs):
+        res = test(*args, **kwargs)
+        if not check_rate:
+            return res
+        bound = inspect.signature(test).bind(*args, **kwargs)
+        bound.apply_defaults()
+        bound.arguments["strain_rate"] *= 0.5
+        bound.arguments["chunk"] *= 2
+        slow = test(*bound.args, **bound.kwargs)
+        return replace(res, peak_change_half_rate=slow.peak_stress / res.peak_stress - 1.0)
+
+    return run
+
+
+@_rate_checked
 def uniaxial_compression(
     rock: Rock,
     width: float,
@@ -472,7 +516,6 @@ def uniaxial_compression(
     max_strain: float = 0.05,
     platen_friction: float = 0.0,
     chunk: int = 50,
-    check_rate: bool = False,
 ) -> LabResult:
     """Uniaxial compression of a ``width x height`` [m] rectangle between two platens.
 
@@ -490,22 +533,14 @@ def uniaxial_compression(
     walls, bounds = _platens(pk, sides=False)
     speed = strain_rate * (bounds[3] - bounds[2])
     model = _model(rock, pk, walls, platen_friction, damping)
-    model.set_wall_velocity(0, (0.0, -speed))
     frame = _Frame(model, rock, bounds, chunk)
     ext = _Extensometer(model.particles.position, model.particles.radius)
     t0 = _time.perf_counter()
-    curve, *found = _load(model, frame, ext, stop_fraction, max_strain, chunk)
-    res = _finish("uniaxial", model, curve, "stress", found, t0, speed, 0.0, "axial_strain")
-    if check_rate:
-        slow = uniaxial_compression(
-            rock, width, height, strain_rate=0.5 * strain_rate, damping=damping,
-            stop_fraction=stop_fraction, max_strain=max_strain, platen_friction=platen_friction,
-            chunk=2 * chunk,
-        )  # fmt: skip
-        res = replace(res, peak_change_half_rate=slow.peak_stress / res.peak_stress - 1.0)
-    return res
+    curve, *found = _load(model, frame, ext, stop_fraction, max_strain, chunk, _Ramp(model, speed))
+    return _finish("uniaxial", model, curve, "stress", found, t0, speed, 0.0, "axial_strain")
 
 
+@_rate_checked
 def biaxial_compression(
     rock: Rock,
     width: float,
@@ -519,7 +554,6 @@ def biaxial_compression(
     platen_friction: float = 0.0,
     chunk: int = 25,
     consolidation_tolerance: float = 0.01,
-    check_rate: bool = False,
 ) -> LabResult:
     """Biaxial compression of a ``width x height`` [m] rectangle at a confining stress [Pa].
 
@@ -557,22 +591,14 @@ def biaxial_compression(
         frame.hold_ends(model, s_top, s_bot)
         errors = [abs(s / confining - 1.0) for s in (s_top, s_bot, *frame.sides)]
         settled = settled + 1 if max(errors) < tol else 0
-    model.set_wall_velocity(0, (0.0, -speed))
     model.set_wall_velocity(1, (0.0, 0.0))
     ext = _Extensometer(model.particles.position, model.particles.radius)
-    curve, *found = _load(model, frame, ext, stop_fraction, max_strain, chunk)
-    res = _finish("biaxial", model, curve, "deviatoric_stress", found, t0, speed, confining,
-                  "axial_strain")  # fmt: skip
-    if check_rate:
-        slow = biaxial_compression(
-            rock, width, height, confining, strain_rate=0.5 * strain_rate, damping=damping,
-            stop_fraction=stop_fraction, max_strain=max_strain, platen_friction=platen_friction,
-            chunk=2 * chunk, consolidation_tolerance=tol,
-        )  # fmt: skip
-        res = replace(res, peak_change_half_rate=slow.peak_stress / res.peak_stress - 1.0)
-    return res
+    curve, *found = _load(model, frame, ext, stop_fraction, max_strain, chunk, _Ramp(model, speed))
+    return _finish("biaxial", model, curve, "deviatoric_stress", found, t0, speed, confining,
+                   "axial_strain")  # fmt: skip
 
 
+@_rate_checked
 def brazilian_disc(
     rock: Rock,
     diameter: float,
@@ -584,7 +610,6 @@ def brazilian_disc(
     stop_fraction: float = 0.3,
     platen_friction: float | None = None,
     chunk: int = 50,
-    check_rate: bool = False,
 ) -> LabResult:
     """Brazilian test: a disc of ``diameter`` [m] (`disc_specimen`) split between two platens.
 
@@ -617,7 +642,8 @@ def brazilian_disc(
     walls, _ = _platens(pk, sides=False)
     speed = strain_rate * diameter
     model = _model(rock, pk, walls, platen_friction, damping)
-    model.set_wall_velocity(0, (0.0, -speed))
+    ramp = _Ramp(model, speed)
+    top0 = float(model.wall_segments()[0, 0, 1])
     scale = 2.0 / (math.pi * diameter * rock.thickness)
     centre = model.particles.position.mean(axis=0)
     names = ["displacement", "stress", "bottom_stress", "tensile_cracks", "shear_cracks"]
@@ -626,11 +652,12 @@ def brazilian_disc(
     peak, k_peak, first, mismatch, cracks_peak = -math.inf, 0, None, math.nan, {}
     failed, cracks = False, None
     while model.step_count < _MAX_STEPS:
+        ramp.update()
         model.step(chunk)
         f = -model.wall_forces()
         p_top, p_bot = -float(f[0, 1]), float(f[1, 1])
         c = _cracks(model)
-        disp = speed * model.time
+        disp = -float(model.wall_segments()[0, 0, 1] - top0)
         for k, v in zip(names, (disp, scale * p_top, scale * p_bot, c["tensile"], c["shear"]),
                         strict=True):  # fmt: skip
             hist[k].append(v)
@@ -653,16 +680,9 @@ def brazilian_disc(
     curve["crack_x"] = curve["crack_points"][:, 0]
     curve["displacement_over_diameter"] = curve["displacement"] / diameter
     curve["load_stress"] = 0.5 * (curve["stress"] + curve["bottom_stress"])
-    res = _finish("brazilian", model, curve, "load_stress", (k_peak, first, mismatch, cracks_peak),
-                  t0, speed, 0.0, "displacement_over_diameter")  # fmt: skip
-    if check_rate:
-        slow = brazilian_disc(
-            rock, diameter, strain_rate=0.5 * strain_rate, damping=damping, flat_deg=flat_deg,
-            failure_drop=failure_drop, stop_fraction=stop_fraction,
-            platen_friction=platen_friction, chunk=2 * chunk,
-        )  # fmt: skip
-        res = replace(res, peak_change_half_rate=slow.peak_stress / res.peak_stress - 1.0)
-    return res
+    found = (k_peak, first, mismatch, cracks_peak)
+    return _finish("brazilian", model, curve, "load_stress", found, t0, speed, 0.0,
+                   "displacement_over_diameter")  # fmt: skip
 
 
 def _central_cracks(model, centre, diameter: float) -> int:
