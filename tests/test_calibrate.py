@@ -92,6 +92,25 @@ def test_calibrated_tables_make_a_scene():
     assert json.loads(cal.json_records()) == records
 
 
+@pytest.mark.parametrize("sign", [1.0, -1.0])  # increasing (strengths) and decreasing (nu)
+@pytest.mark.parametrize("start", [(0.0, 4.0), (0.5, 0.6)])  # bracketing, and not
+def test_root_search_finds_the_root_of_a_monotone_function(sign, start):
+    calls = []
+
+    def f(x):
+        calls.append(x)
+        return sign * (x**3 - 2.0)
+
+    pts = calibrate._root_search(f, {x: f(x) for x in start}, 1e-10, 40, -1.0, 10.0)
+    best = min(pts, key=lambda x: abs(pts[x]))
+    assert best == pytest.approx(2.0 ** (1.0 / 3.0), abs=1e-9)
+    assert len(calls) - 2 < 15  # superlinear: Illinois, not bisection's 35
+    # out of reach: stops at the limit instead of measuring it again
+    pts = calibrate._root_search(f, {0.0: f(0.0), 0.5: f(0.5)}, 1e-10, 40, -1.0, 1.0)
+    assert max(pts) == 1.0
+    assert len(pts) <= 4
+
+
 def test_targets_file_is_checked():
     with pytest.raises(SceneError, match=r"packing\.radius_min"):
         calibrate.parse_targets(SMALL.replace("radius_min = 4e-3", ""))

@@ -8,7 +8,6 @@ takes seconds; the figures they give are not those of a converged specimen
 from __future__ import annotations
 
 import math
-from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -115,4 +114,5 @@ def test_set_wall_velocity_moves_the_wall_rigidly():
         model.set_wall_velocity(1, (0.0, 0.0))
     with pytest.raises(ValueError, match="velocity must be two finite numbers"):
         model.set_wall_velocity(0, (np.nan, 0.0))
-    assert replace(wall).velocity == (0.0, 0.0)  # the wall as given is not changed
+    assert model.walls[0] is wall
+    assert wall.velocity == (0.0, 0.0)

@@ -438,27 +438,38 @@ def _elastic_rock(rock: labtests.Rock) -> labtests.Rock:
     return rock.with_material(tensile_force=math.inf, cohesion_force=math.inf)
 
 
-def _illinois(f, a, fa, b, fb, tol, max_iter, record):
-    """Regula falsi (Illinois) root of ``f`` in ``[a, b]`` (``fa``, ``fb`` of opposite signs)."""
-    side = 0
-    x, fx = (a, fa) if abs(fa) < abs(fb) else (b, fb)
-    for _ in range(max_iter):
-        if abs(fx) <= tol:
+def _root_search(f, points: dict, tol: float, max_new: int, lo: float, hi: float) -> dict:
+    """Search a root of a monotone ``f`` from measured ``points`` ``{x: f(x)}`` (two or more).
+
+    Until two neighbouring points bracket the root, a secant through the two points of
+    smallest ``|f|`` (clamped to ``[lo, hi]``); then regula falsi on the bracket, Illinois
+    style (an end kept twice in a row has its value halved). Stops when a point has
+    ``|f| <= tol``, after ``max_new`` new points, or when the next point was measured already
+    (a limit reached: out of reach). Returns ``points`` with the new ones added.
+    """
+    halved, kept = {}, None
+    for _ in range(max_new):
+        if min(abs(v) for v in points.values()) <= tol:
             break
-        x = (a * fb - b * fa) / (fb - fa)
-        fx = f(x)
-        record(x, fx)
-        if fx * fb > 0:
-            b, fb = x, fx
-            if side == -1:
-                fa *= 0.5
-            side = -1
+        xs = sorted(points)
+        bracket = [(a, b) for a, b in zip(xs, xs[1:], strict=False) if points[a] * points[b] < 0]
+        if bracket:
+            a, b = bracket[0]  # f is monotone: one sign change
+            fa, fb = halved.get(a, points[a]), halved.get(b, points[b])
+            x = (a * fb - b * fa) / (fb - fa)
         else:
-            a, fa = x, fx
-            if side == 1:
-                fb *= 0.5
-            side = 1
-    return x, fx
+            (x1, f1), (x0, f0) = sorted(points.items(), key=lambda p: abs(p[1]))[:2]
+            x = x1 - f1 * (x1 - x0) / (f1 - f0) if f1 != f0 else 2.0 * x1 - x0
+            x = min(max(x, lo), hi)
+        if any(abs(x - p) <= 1e-9 * max(1.0, abs(p)) for p in points):
+            break
+        points[x] = fx = f(x)
+        if bracket:
+            end = b if fx * points[a] > 0 else a  # the end the new point does not replace
+            if end == kept:
+                halved[end] = 0.5 * halved.get(end, points[end])
+            kept = end
+    return points
 
 
 def calibrate(
@@ -597,12 +608,12 @@ def _elastic_stage(spec_, rock, stage: _Stage, history, notes, say) -> labtests.
     else:
 
         def f(q):
-            res = measure([q])[0]
-            results[q] = res
-            return res.poisson - tg.poisson
+            results[q] = measure([q])[0]
+            return results[q].poisson - tg.poisson
 
-        q, _ = _illinois(f, lo, f_lo, hi, f_hi, 0.1 * tg.tolerance * tg.poisson,
-                         spec_.search.max_iterations, lambda *a: None)  # fmt: skip
+        pts = _root_search(f, {lo: f_lo, hi: f_hi}, 0.1 * tg.tolerance * tg.poisson,
+                           spec_.search.max_iterations, lo, hi)  # fmt: skip
+        q = min(pts, key=lambda x: abs(pts[x]))
     scale = tg.young / results[q].young
     return rock.with_material(
         normal_stiffness=scale * kn, shear_stiffness=scale * q * kn,
@@ -633,32 +644,10 @@ def _strength_stage(spec_, rock, stage: _Stage, history, notes, say) -> labtests
 
     tol = 0.5 * tg.tolerance  # on log(ratio / target): about relative
     lo_lim, hi_lim = math.log(0.25), math.log(64.0)
-    pts = dict(zip((math.log(4.0), math.log(16.0)), measure([4.0, 16.0]), strict=True))
-    kept = None  # the end of the bracket kept last (Illinois: halve its value when kept twice)
-    scaled = {}
-    for _ in range(spec_.search.max_iterations):
-        if min(abs(f) for f in pts.values()) <= tol:
-            break
-        below = [x for x, f in pts.items() if f < 0]
-        above = [x for x, f in pts.items() if f > 0]
-        if below and above and max(below) < min(above):  # the ratio grows with C / f_T
-            a, b = max(below), min(above)
-            fa, fb = scaled.get(a, pts[a]), scaled.get(b, pts[b])
-            x = (a * fb - b * fa) / (fb - fa)
-        else:  # no bracket yet: a secant through the two best points, within the limits
-            (x1, f1), (x0, f0) = sorted(pts.items(), key=lambda p: abs(p[1]))[:2]
-            x = x1 - f1 * (x1 - x0) / (f1 - f0) if f1 != f0 else x1 + math.log(4.0)
-            x = min(max(x, lo_lim), hi_lim)
-            a = b = None
-        if any(abs(x - p) < 1e-6 for p in pts):
-            break  # at a limit already measured: out of reach
-        fx = measure([math.exp(x)])[0]
-        pts[x] = fx
-        if a is not None:
-            end = b if fx < 0 else a  # the end that stays
-            if end == kept:
-                scaled[end] = 0.5 * scaled.get(end, pts[end])
-            kept = end
+    start = (math.log(4.0), math.log(16.0))
+    _root_search(lambda x: measure([math.exp(x)])[0],
+                 dict(zip(start, measure([4.0, 16.0]), strict=True)), tol,
+                 spec_.search.max_iterations, lo_lim, hi_lim)  # fmt: skip
     best = min(points, key=lambda q: abs(math.log(points[q][0] / points[q][1] / target_ratio)))
     ucs, st = points[best]
     if abs(ucs / st / target_ratio - 1.0) > tg.tolerance:
