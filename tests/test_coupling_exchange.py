@@ -132,7 +132,12 @@ def test_pressure_force_does_the_work_the_fluid_sees_as_volume_change(seed):
     # Richardson on two central differences: truncation O(h^4), and a step large enough that
     # round-off in the differences of areas stays far below the tolerance (h = 1e-7 alone
     # left 1.6e-5 of noise on one random mesh)
-    h = 2e-5
+    # and no larger than 1 % of the thinnest triangle's height over the largest move, so that
+    # no sliver of a random mesh inverts (seed 3816 did at a fixed 2e-5)
+    x = mesh.points[mesh.triangles]
+    longest = np.max(np.linalg.norm(x - np.roll(x, 1, axis=1), axis=2), axis=1)
+    height = np.min(2.0 * mesh.triangle_areas / longest)
+    h = min(2e-5, 0.01 * height / np.max(np.abs(dx)))
     dwork_fluid = (4 * central(h / 2) - central(h)) / 3
     owner = mesh.boundary_face_nodes
     ln = mesh.boundary_face_lengths[:, None] * mesh.boundary_face_normals
