@@ -317,6 +317,36 @@ def test_large_mesh_eigenvalue_uses_lanczos_and_stays_an_upper_bound():
         assert exact * (1 - 1e-10) <= warm <= exact * (1 + 1e-4)
 
 
+def test_warm_started_eigenvalue_finds_a_larger_one_elsewhere_in_the_mesh():
+    # a start vector from the previous mesh, localised where the old largest eigenvalue was,
+    # must not hide a new, larger one elsewhere (a cell a flip made small): the bound stays
+    # above the dense value
+    pk, mesh = lattice_mesh(24, 20)
+    vs = ex.solid_volume(mesh, pk.radius, T)
+    vp = ex.pore_volume(mesh, vs, T)
+    mass = 2700 * np.pi * pk.radius**2 * T
+    g = ex.volume_gradient_matrix(mesh, T).toarray() / np.sqrt(np.repeat(mass, 2))
+
+    def exact(v):
+        return np.linalg.eigvalsh(g.T @ np.diag(2.2e9 / np.where(v > 0, v, 1)) @ g).max()
+
+    interior = np.ones(mesh.n_nodes, dtype=bool)
+    interior[mesh.boundary_nodes] = False
+    lo, hi = mesh.points.min(axis=0), mesh.points.max(axis=0)
+    a, b = (int(np.argmin(np.where(interior, np.linalg.norm(mesh.points - c, axis=1), np.inf)))
+            for c in (lo + 0.2 * (hi - lo), lo + 0.8 * (hi - lo)))  # fmt: skip
+    vp_a = vp.copy()
+    vp_a[a] *= 0.1  # the old largest eigenvalue: localised at node a
+    _, vec = ex.undrained_eigenpair(mesh, vp_a, 2.2e9, mass, T)
+    assert abs(vec[b]) < 1e-3 * np.abs(vec).max()
+    for shrink in (0.08, 0.04):
+        vp_b = vp_a.copy()
+        vp_b[b] *= shrink  # a new, larger one at node b, where the start vector is ~0
+        assert exact(vp_b) > 1.05 * exact(vp_a)
+        warm, _ = ex.undrained_eigenpair(mesh, vp_b, 2.2e9, mass, T, start=vec)
+        assert exact(vp_b) * (1 - 1e-10) <= warm <= exact(vp_b) * (1 + 1e-4)
+
+
 def _reference_pressure_forces(mesh, p, pb, t):
     """Slow numpy reference: t sum_T pbar dA/dx - t sum_bf p L n."""
     g = ex.area_gradients(mesh) * (t * p[mesh.triangles].mean(axis=1))[:, None, None]

@@ -228,3 +228,65 @@ def test_a_bond_that_separates_during_the_run_opens_its_side_by_the_cubic_law():
     ts = link.mesh.triangle_sides
     assert np.array_equal(k_tri, expected[ts])
     assert expected[side] > 1e3 * 1e-18  # the crack conducts: w >= residual aperture 1 um
+
+
+def _conductances(flow):
+    return flow.state.operator.conductance.copy()
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_side_conductances_change_to_first_order_in_the_motion(seed):
+    # what RemeshPolicy.conductance_motion neglects: on a lattice, a motion of delta r changes
+    # a side's conductance by at most about 2.5 delta (60-degree cotangents, docs/coupling.md)
+    model = lattice_model(10, 10)
+    sim = Simulation(model, PoreFluid(WATER, PermeabilityLaw(1e-13), pressure=1e5))
+    flow, mesh = sim.link.flow, sim.link.mesh
+    c0 = _conductances(flow)
+    direction = np.random.default_rng(seed).uniform(-1.0, 1.0, mesh.points.shape)
+    change = []
+    for delta in (1e-3, 5e-4):
+        moved = mesh.moved(mesh.points + delta * R * direction)
+        vp = ex.pore_volume(moved, sim.link.solid_volume, T)
+        flow.move(moved, vp)
+        c = _conductances(flow)
+        change.append(np.abs(c - c0).max() / np.abs(c0).max())
+        flow.move(mesh, ex.pore_volume(mesh, sim.link.solid_volume, T))
+    assert 0 < change[0] < 3e-3
+    assert change[1] / change[0] == pytest.approx(0.5, rel=0.05)  # first order
+    # kept conductances stay what they were, and a new permeability cannot be kept
+    flow.move(mesh.moved(mesh.points + 1e-3 * R * direction),
+              ex.pore_volume(mesh, sim.link.solid_volume, T), keep_conductances=True)  # fmt: skip
+    assert np.array_equal(_conductances(flow), c0)
+    with pytest.raises(ValueError, match="keep_conductances"):
+        flow.move(mesh, ex.pore_volume(mesh, sim.link.solid_volume, T), permeability=1e-12,
+                  keep_conductances=True)  # fmt: skip
+
+
+def test_kept_conductances_change_the_pressures_by_the_order_of_the_tolerance():
+    # a shaken saturated lattice with the conductances taken every step, and kept while the
+    # particles move less than 1e-3 or 1e-2 of a radius: mass conserved to round-off in each,
+    # pressures within the neglected change of the conductances, fewer operator builds
+    runs = {}
+    for motion in (0.0, 1e-3, 1e-2):
+        model = lattice_model(8, 8)
+        rng = np.random.default_rng(4)
+        model.particles.velocity[:] = rng.normal(scale=2.0, size=model.particles.velocity.shape)
+        model.invalidate()
+        left = geometry.boundary_strip(model.particles.position, "left", 0.1 * R)
+        policy = RemeshPolicy(max_displacement=1e9, conductance_motion=motion)
+        spec = PoreFluid(WATER, PermeabilityLaw(1e-13), pressure=rng.uniform(1e5, 2e6, 64),
+                         pressure_bcs=(fluid.PressureBC(left, 0.0),), remesh=policy)  # fmt: skip
+        sim = Simulation(model, spec)
+        builds = sim.link.flow.state.versions["operator"]
+        sim.run(steps=300)
+        flow = sim.link.flow
+        assert flow.balance().relative_error < 1e-12
+        runs[motion] = (flow.pressure.copy(), flow.state.versions["operator"] - builds)
+    p_ref, builds_ref = runs[0.0]
+    assert builds_ref == 300
+    scale = np.abs(p_ref).max()
+    for motion in (1e-3, 1e-2):
+        p, builds = runs[motion]
+        assert builds < builds_ref
+        assert np.abs(p - p_ref).max() < 0.1 * motion * scale  # 3.5e-5, 2.5e-4 measured
+    assert runs[1e-2][1] < runs[1e-3][1]

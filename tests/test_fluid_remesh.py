@@ -172,6 +172,44 @@ def test_overlap_rows_and_columns_are_the_new_and_old_cell_areas(seed, n_flips):
     assert w.min() >= 0.0
 
 
+def test_overlap_in_space_of_shifted_meshes_is_the_same_on_any_thread_count():
+    """Cells at different positions (a shifted lattice): every triangle is clipped.
+
+    The blocks that run out of rows (more than 12 pieces per triangle) are redone, the serial
+    and parallel clipping give the same rows, and interior cells are covered exactly.
+    """
+    import numba
+
+    from particle_lattice.fluid import _overlap_kernels
+
+    pk = triangular_lattice(40, 34, 0.5)
+    old = delaunay_mesh(pk)
+    spacing = 1.0
+    new = delaunay_mesh(pk.position + spacing * np.array([0.37, 0.21]), max_side_factor=None)
+    sel_old = np.arange(old.n_triangles, dtype=np.int64)
+    sel_new = np.arange(new.n_triangles, dtype=np.int64)
+    args = (old.points, old.triangles, sel_old, new.points, new.triangles, sel_new)
+    serial = _overlap_kernels.clipped_pieces(*args, parallel=False)
+    threads = numba.get_num_threads()
+    numba.set_num_threads(numba.config.NUMBA_NUM_THREADS)
+    try:
+        parallel = _overlap_kernels.clipped_pieces(*args, parallel=True)
+    finally:
+        numba.set_num_threads(threads)
+    for a, b in zip(serial[:3], parallel[:3], strict=True):
+        np.testing.assert_array_equal(a, b)
+    assert serial[3] == parallel[3]
+    o, n, area, _ = serial
+    assert o.size > _overlap_kernels._ROWS_PER_TRIANGLE * old.n_triangles  # blocks were redone
+    # a new cell well inside both domains is covered exactly by old cells
+    covered = np.bincount(n, weights=area, minlength=new.n_nodes)
+    lo, hi = old.points.min(axis=0) + 2 * spacing, old.points.max(axis=0) - 2 * spacing
+    inner = np.all((new.points > lo) & (new.points < hi), axis=1)
+    assert inner.sum() > 500
+    np.testing.assert_allclose(covered[inner], new.nodal_areas[inner], rtol=1e-12)
+    assert np.all(covered <= new.nodal_areas * (1 + 1e-12))
+
+
 def _cell_of(mesh, x):
     """Node whose barycentric dual cell holds each point, -1 outside the mesh.
 

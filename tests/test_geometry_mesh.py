@@ -385,3 +385,32 @@ def test_flips_keep_a_delaunay_mesh_and_refuse_an_inverted_one():
     x[:, 0] *= -1  # every triangle turns clockwise
     with pytest.raises(ValueError, match="inverted"):
         flipped_to_delaunay(mesh, x)
+
+
+def _sorted_topology(tri, n):
+    """The topology by sorting (the mesh's former derivation), as a reference."""
+    a, b = tri[:, [1, 2, 0]], tri[:, [2, 0, 1]]
+    keys = (np.minimum(a, b) * n + np.maximum(a, b)).ravel()
+    side_keys, inverse = np.unique(keys, return_inverse=True)
+    side_triangles = np.full((side_keys.size, 2), -1)
+    side_triangles.ravel()[2 * inverse.ravel() + np.where((a < b).ravel(), 0, 1)] = np.repeat(
+        np.arange(tri.shape[0]), 3
+    )
+    order = np.argsort(tri.ravel(), kind="stable")
+    return (np.column_stack([side_keys // n, side_keys % n]), inverse.reshape(-1, 3),
+            side_triangles, order // 3, order % 3)  # fmt: skip
+
+
+@settings(max_examples=20, deadline=None)
+@given(st.integers(0, 2**31 - 1), st.sampled_from([None, 2.5, 4.0]))
+def test_topology_is_the_sorted_derivation(seed, factor):
+    """Sides, their triangles and the node-to-triangle CSR equal the sort-based derivation."""
+    mesh = delaunay_mesh(_random_points(seed, 80), max_side_factor=factor)
+    sides, tri_sides, side_tri, indices, slots = _sorted_topology(mesh.triangles, mesh.n_nodes)
+    np.testing.assert_array_equal(mesh.sides, sides)
+    np.testing.assert_array_equal(mesh.triangle_sides, tri_sides)
+    np.testing.assert_array_equal(mesh.side_triangles, side_tri)
+    np.testing.assert_array_equal(mesh.node_triangle_indices, indices)
+    np.testing.assert_array_equal(mesh.node_triangle_slots, slots)
+    counts = np.bincount(mesh.triangles.ravel(), minlength=mesh.n_nodes)
+    np.testing.assert_array_equal(np.diff(mesh.node_triangle_indptr), counts)

@@ -11,6 +11,7 @@ import numpy as np
 from numba import njit, prange
 
 PARALLEL_MIN_NODES = 20_000  # below this the serial loops are faster (no thread wake-up)
+_BLOCK = 1024  # rows per parallel work item
 
 
 @njit(cache=True)
@@ -176,12 +177,59 @@ def pressure_volume_work(p_before, p_after, volume, volume_before):
 
 
 @njit(cache=True)
-def undrained_matvec(tri, gs, sw, x, y, out):
+def _undrained_triangle_sums(lo, hi, tri, sw, x, s_t):
+    """``s_t[T] = sum_{v in T} sw_v x_v`` for triangles ``lo:hi``."""
+    for t in range(lo, hi):
+        i0, i1, i2 = tri[t, 0], tri[t, 1], tri[t, 2]
+        s_t[t] = sw[i0] * x[i0] + sw[i1] * x[i1] + sw[i2] * x[i2]
+
+
+@njit(cache=True)
+def _undrained_node_gradients(lo, hi, indptr, indices, slots, gs, s_t, y):
+    """``y[a] = sum_{T ni a} gs[T, slot(a), :] s_t[T]`` for nodes ``lo:hi`` (gathered)."""
+    for a in range(lo, hi):
+        y0 = 0.0
+        y1 = 0.0
+        for q in range(indptr[a], indptr[a + 1]):
+            t = indices[q]
+            k = slots[q]
+            y0 += gs[t, k, 0] * s_t[t]
+            y1 += gs[t, k, 1] * s_t[t]
+        y[a, 0] = y0
+        y[a, 1] = y1
+
+
+@njit(cache=True)
+def _undrained_triangle_rates(lo, hi, tri, gs, y, q_t):
+    """``q_t[T] = sum_{v in T} gs[T, v, :] . y[v]`` for triangles ``lo:hi``."""
+    for t in range(lo, hi):
+        q = 0.0
+        for v in range(3):
+            node = tri[t, v]
+            q += gs[t, v, 0] * y[node, 0] + gs[t, v, 1] * y[node, 1]
+        q_t[t] = q
+
+
+@njit(cache=True)
+def _undrained_node_sums(lo, hi, indptr, indices, sw, q_t, out):
+    """``out[a] = sw_a sum_{T ni a} q_t[T]`` for nodes ``lo:hi`` (gathered)."""
+    for a in range(lo, hi):
+        s = 0.0
+        for q in range(indptr[a], indptr[a + 1]):
+            s += q_t[indices[q]]
+        out[a] = sw[a] * s
+
+
+@njit(cache=True)
+def undrained_matvec_serial(tri, gs, sw, indptr, indices, slots, x, s_t, y, q_t, out):
     """``out = S G M^-1/2 (G M^-1/2)^T S x`` with ``S = diag(sw)``, matrix-free [1/s^2].
 
     ``gs[T, v, d] = (t / 3) dA_T/dx_vd / sqrt(m_v)`` (n_triangles, 3, 2), so the cell-volume
-    gradient is ``G[a, (v, d)] = sum_{T ni a, v} gs[T, v, d]``; ``y`` (2 n,) is scratch. Two
-    passes over the triangles: ``y = G^T (S x)``, then ``out = S G y``.
+    gradient is ``G[a, (v, d)] = sum_{T ni a, v} gs[T, v, d]``. Two scatters over the
+    triangles: ``y = G^T (S x)``, then ``out = S G y``. ``y`` (n_nodes, 2) is scratch; ``s_t``,
+    ``q_t`` and the CSR are unused (the signature of `undrained_matvec_parallel`, which gathers
+    per node in the CSR's ascending triangle order: the same sums in the same order, so the
+    same floats).
     """
     y[:] = 0.0
     for t in range(tri.shape[0]):
@@ -189,16 +237,77 @@ def undrained_matvec(tri, gs, sw, x, y, out):
         s = sw[i0] * x[i0] + sw[i1] * x[i1] + sw[i2] * x[i2]
         for v in range(3):
             node = tri[t, v]
-            y[2 * node] += gs[t, v, 0] * s
-            y[2 * node + 1] += gs[t, v, 1] * s
+            y[node, 0] += gs[t, v, 0] * s
+            y[node, 1] += gs[t, v, 1] * s
     out[:] = 0.0
     for t in range(tri.shape[0]):
         q = 0.0
         for v in range(3):
             node = tri[t, v]
-            q += gs[t, v, 0] * y[2 * node] + gs[t, v, 1] * y[2 * node + 1]
+            q += gs[t, v, 0] * y[node, 0] + gs[t, v, 1] * y[node, 1]
         out[tri[t, 0]] += q
         out[tri[t, 1]] += q
         out[tri[t, 2]] += q
     for a in range(out.shape[0]):
         out[a] *= sw[a]
+
+
+@njit(cache=True, parallel=True)
+def undrained_matvec_parallel(tri, gs, sw, indptr, indices, slots, x, s_t, y, q_t, out):
+    """`undrained_matvec_serial` gathered per node, over blocks of rows on the numba threads.
+
+    Four passes, each writing its own rows: ``s_t = S x`` summed per triangle, ``y = G^T s``
+    gathered per node, ``q_t`` per triangle, ``out = S G y`` gathered per node (``s_t``,
+    ``q_t``: (n_triangles,) scratch).
+    """
+    nt, n = tri.shape[0], out.shape[0]
+    bt = (nt + _BLOCK - 1) // _BLOCK
+    bn = (n + _BLOCK - 1) // _BLOCK
+    for b in prange(bt):
+        _undrained_triangle_sums(b * _BLOCK, min(nt, (b + 1) * _BLOCK), tri, sw, x, s_t)
+    for b in prange(bn):
+        lo, hi = b * _BLOCK, min(n, (b + 1) * _BLOCK)
+        _undrained_node_gradients(lo, hi, indptr, indices, slots, gs, s_t, y)
+    for b in prange(bt):
+        _undrained_triangle_rates(b * _BLOCK, min(nt, (b + 1) * _BLOCK), tri, gs, y, q_t)
+    for b in prange(bn):
+        _undrained_node_sums(b * _BLOCK, min(n, (b + 1) * _BLOCK), indptr, indices, sw, q_t, out)
+
+
+@njit(cache=True)
+def scaled_area_gradients(pts, tri, node_scale, out):
+    """``out[T, v] = node_scale[v] dA_T/dx_v`` [m times the scale], shape (n_triangles, 3, 2).
+
+    For a counter-clockwise triangle ``(i, j, k)``: ``dA/dx_i = ((y_j - y_k), (x_k - x_j)) / 2``.
+    """
+    for t in range(tri.shape[0]):
+        for v in range(3):
+            j = tri[t, (v + 1) % 3]
+            k = tri[t, (v + 2) % 3]
+            s = 0.5 * node_scale[tri[t, v]]
+            out[t, v, 0] = s * (pts[j, 1] - pts[k, 1])
+            out[t, v, 1] = s * (pts[k, 0] - pts[j, 0])
+
+
+@njit(cache=True)
+def triangle_solid_thirds(pts, tri, radius, out):
+    """``out[a] += S_T / 3`` over the triangles, ``S_T = sum_v theta_v r_v^2 / 2`` [m^2].
+
+    ``theta_v`` the interior angle at ``v`` (``atan2(cross, dot)`` of the two sides from
+    ``v``, as `geometry.TriangleMesh.triangle_angles`); a scatter in triangle order, serial.
+    """
+    for t in range(tri.shape[0]):
+        s = 0.0
+        for v in range(3):
+            a = tri[t, v]
+            j = tri[t, (v + 1) % 3]
+            k = tri[t, (v + 2) % 3]
+            ux = pts[j, 0] - pts[a, 0]
+            uy = pts[j, 1] - pts[a, 1]
+            vx = pts[k, 0] - pts[a, 0]
+            vy = pts[k, 1] - pts[a, 1]
+            theta = np.arctan2(ux * vy - uy * vx, ux * vx + uy * vy)
+            s += theta * radius[a] * radius[a]
+        third = 0.5 * s / 3.0
+        for v in range(3):
+            out[tri[t, v]] += third

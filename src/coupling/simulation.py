@@ -105,11 +105,20 @@ class RemeshPolicy:
         Fraction of the smallest radius [-], > 0.
     incremental : bool
         Repair by flips where possible (else always triangulate anew).
+    conductance_motion : float
+        Fraction of the smallest radius [-], >= 0: the side conductances (which follow the
+        shape of the triangles) are recomputed from the current positions once a particle has
+        moved this far since they last were, and whenever a side's permeability changes (a
+        bond separates, an opening changes); 0: at every coupling step. Pore volumes and
+        pressure forces always take the current positions. The default 1e-4 keeps the
+        conductances within about 0.025 % of the current geometry's on a lattice
+        (docs/coupling.md).
     """
 
     min_angle: float = 5.0
     max_displacement: float = 0.5
     incremental: bool = True
+    conductance_motion: float = 1e-4
 
     def __post_init__(self):
         if not (np.isfinite(self.min_angle) and 0.0 <= self.min_angle < 30.0):
@@ -120,6 +129,11 @@ class RemeshPolicy:
             raise ValueError(
                 f"RemeshPolicy.max_displacement must be a finite number > 0, "
                 f"got {self.max_displacement!r}"
+            )
+        if not (np.isfinite(self.conductance_motion) and self.conductance_motion >= 0):
+            raise ValueError(
+                f"RemeshPolicy.conductance_motion must be a finite number >= 0, "
+                f"got {self.conductance_motion!r}"
             )
 
 
@@ -591,6 +605,7 @@ class _FluidLink:
         self.prescribed = self.flow.node_roles == 2
         self.reference = p.position.copy()
         self._angle_reference = p.position.copy()
+        self._conductance_reference = p.position.copy()  # where the conductances were taken
         self.force = np.zeros((p.n, 2))
         self.work_on_solid = 0.0  # sum F . dx over the coupling intervals [J]
         self.work_pdv = 0.0  # sum p dV_p of the undrained volume changes [J]
@@ -619,7 +634,14 @@ class _FluidLink:
             self.timings["remesh"] += time.perf_counter() - t_r
         vp = self._pore_volume(self.mesh)
         p_before = self.flow.pressure.copy()
-        self.flow.move(self.mesh, pore_volume=vp, permeability=self._moving_permeability(model))
+        perm = self._moving_permeability(model)
+        keep = False
+        if perm is None and self.spec.remesh.conductance_motion > 0:
+            limit = self.spec.remesh.conductance_motion * self.r_min
+            keep = _kernels.max_squared_distance(x, self._conductance_reference) <= limit**2
+        if not keep:
+            self._conductance_reference[:] = x
+        self.flow.move(self.mesh, pore_volume=vp, permeability=perm, keep_conductances=keep)
         p_after = self.flow.pressure
         self.work_pdv += _kernels.pressure_volume_work(p_before, p_after, vp, self._vp_prev)
         self._vp_prev = vp
@@ -786,5 +808,6 @@ class _FluidLink:
         self.prescribed = self.flow.node_roles == 2
         self.reference = p.position.copy()
         self._angle_reference = p.position.copy()
+        self._conductance_reference[:] = p.position
         self.remeshes += 1
         self.update_stiffness(model)

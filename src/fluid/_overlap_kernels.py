@@ -1,7 +1,8 @@
 """Numba kernels of the dual-cell overlap between two meshes of the same nodes (private).
 
-Used by `fluid.transfer` only (called from Python, plain arrays in and out, serial: results
-do not depend on the thread count).
+Used by `fluid.transfer` only (called from Python, plain arrays in and out; the clipping runs
+in blocks, in parallel or not, and its rows come out in block order: results do not depend on
+the thread count).
 
 Geometry. The barycentric dual cell of node ``a`` is the union, over its triangles, of the
 quadrilateral ``a``, midpoint of ``ab``, centroid, midpoint of ``ca`` (docs/fluid.md). Inside a
@@ -18,7 +19,7 @@ themselves, quadrilateral for quadrilateral, and skip the clipping.
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
+from numba import njit, prange
 
 #: Polygon capacity of the clipping buffers. A convex polygon cut by a line gains at most one
 #: vertex, so a triangle clipped by 7 half-planes has at most 10; round-off on a polygon with
@@ -145,35 +146,14 @@ def _separated(ax, ay, bx, by):
 
 
 @njit(cache=True)
-def _grow(old_node, new_node, area, count):
-    cap = max(2 * old_node.shape[0], 16)
-    o = np.empty(cap, dtype=np.int64)
-    n = np.empty(cap, dtype=np.int64)
-    a = np.empty(cap)
-    o[:count] = old_node[:count]
-    n[:count] = new_node[:count]
-    a[:count] = area[:count]
-    return o, n, a
+def _candidate_grid(new_pts, new_tri, new_sel):
+    """Bounding boxes of the triangles ``new_sel`` and a uniform grid over them.
 
-
-@njit(cache=True)
-def clipped_pieces(old_pts, old_tri, old_sel, new_pts, new_tri, new_sel):
-    """Overlap areas of the quadrilaterals of triangles ``old_sel`` with those of ``new_sel``.
-
-    Returns ``(old_node, new_node, area, pairs)``: one row per non-empty piece (the old
-    quadrilateral's node, the new one's, the overlap area [m^2]) and the number of triangle
-    pairs that overlapped. Candidate pairs come from a uniform grid over the bounding boxes
-    of the new triangles (cell about the mean box size).
+    Returns ``(box, gx0, gx1, gy0, gy1, h, nx, ny, counts, members)``: the boxes
+    ``(x0, x1, y0, y1)``, the grid's extent and cell size ``h`` (about the mean box size) and
+    its cells' members in CSR form (``members[counts[c]:counts[c + 1]]``).
     """
     n_new = new_sel.shape[0]
-    cap = max(16, 12 * old_sel.shape[0])
-    old_node = np.empty(cap, dtype=np.int64)
-    new_node = np.empty(cap, dtype=np.int64)
-    area = np.empty(cap)
-    count = 0
-    pairs = 0
-    if n_new == 0 or old_sel.shape[0] == 0:
-        return old_node[:0], new_node[:0], area[:0], pairs
     # bounding boxes of the new triangles and the grid
     box = np.empty((n_new, 4))
     size = 0.0
@@ -208,7 +188,22 @@ def clipped_pieces(old_pts, old_tri, old_sel, new_pts, new_tri, new_sel):
             for cy in range(int((box[i, 2] - gy0) / h), int((box[i, 3] - gy0) / h) + 1):
                 members[fill[cy * nx + cx]] = i
                 fill[cy * nx + cx] += 1
+    return box, gx0, gx1, gy0, gy1, h, nx, ny, counts, members
+
+
+@njit(cache=True)
+def _clip_block(lo, hi, old_pts, old_tri, old_sel, new_pts, new_tri, new_sel, grid,
+                old_node, new_node, area, start, stop):  # fmt: skip
+    """Pieces of the old triangles ``old_sel[lo:hi]`` into rows ``start:stop`` of the outputs.
+
+    Returns ``(end, pairs, full)``: the row after the last piece written, the overlapping
+    pairs, and whether the rows ran out (the block is then to be redone with more room).
+    """
+    box, gx0, gx1, gy0, gy1, h, nx, ny, counts, members = grid
+    n_new = new_sel.shape[0]
     stamp = np.full(n_new, -1, dtype=np.int64)
+    count = start
+    pairs = 0
     # buffers
     tx = np.empty(_CAP)
     ty = np.empty(_CAP)
@@ -228,7 +223,7 @@ def clipped_pieces(old_pts, old_tri, old_sel, new_pts, new_tri, new_sel):
     ovy = np.empty(3)
     nvx = np.empty(3)
     nvy = np.empty(3)
-    for io in range(old_sel.shape[0]):
+    for io in range(lo, hi):
         t = old_sel[io]
         ox0 = min(old_pts[old_tri[t, 0], 0], old_pts[old_tri[t, 1], 0], old_pts[old_tri[t, 2], 0])
         ox1 = max(old_pts[old_tri[t, 0], 0], old_pts[old_tri[t, 1], 0], old_pts[old_tri[t, 2], 0])
@@ -298,13 +293,119 @@ def clipped_pieces(old_pts, old_tri, old_sel, new_pts, new_tri, new_sel):
                                 piece = rest
                             if not piece > 0.0:
                                 continue
-                            if count == old_node.shape[0]:
-                                old_node, new_node, area = _grow(old_node, new_node, area, count)
+                            if count == stop:
+                                return count, pairs, True  # out of room: the caller retries
                             old_node[count] = old_tri[t, ko]
                             new_node[count] = new_tri[u, kn]
                             area[count] = piece
                             count += 1
-    return old_node[:count], new_node[:count], area[:count], pairs
+    return count, pairs, False
+
+
+#: Old triangles per block of `clipped_pieces`, and rows reserved per old triangle (6.7 pieces
+#: each were measured after a shear band; a block that needs more is redone with room to spare).
+_CLIP_BLOCK = 256
+_ROWS_PER_TRIANGLE = 12
+
+
+@njit(cache=True)
+def _clip_blocks(old_pts, old_tri, old_sel, new_pts, new_tri, new_sel, grid, first, last,
+                 old_node, new_node, area, end, pairs, full):  # fmt: skip
+    """Blocks ``first:last`` serially (see `clipped_pieces`)."""
+    n_old = old_sel.shape[0]
+    rows = _CLIP_BLOCK * _ROWS_PER_TRIANGLE
+    for b in range(first, last):
+        lo, hi = b * _CLIP_BLOCK, min(n_old, (b + 1) * _CLIP_BLOCK)
+        end[b], pairs[b], full[b] = _clip_block(
+            lo, hi, old_pts, old_tri, old_sel, new_pts, new_tri, new_sel, grid,
+            old_node, new_node, area, b * rows, (b + 1) * rows,
+        )  # fmt: skip
+
+
+@njit(cache=True, parallel=True)
+def _clip_blocks_parallel(old_pts, old_tri, old_sel, new_pts, new_tri, new_sel, grid,
+                          n_blocks, old_node, new_node, area, end, pairs, full):  # fmt: skip
+    """`_clip_blocks` over the numba threads (each block writes its own rows)."""
+    n_old = old_sel.shape[0]
+    rows = _CLIP_BLOCK * _ROWS_PER_TRIANGLE
+    for b in prange(n_blocks):
+        lo, hi = b * _CLIP_BLOCK, min(n_old, (b + 1) * _CLIP_BLOCK)
+        end[b], pairs[b], full[b] = _clip_block(
+            lo, hi, old_pts, old_tri, old_sel, new_pts, new_tri, new_sel, grid,
+            old_node, new_node, area, b * rows, (b + 1) * rows,
+        )  # fmt: skip
+
+
+@njit(cache=True)
+def _gather_blocks(old_pts, old_tri, old_sel, new_pts, new_tri, new_sel, grid, n_blocks,
+                   old_node, new_node, area, end, pairs, full):  # fmt: skip
+    """Redo the blocks that ran out of rows with room to spare; pack all rows in block order."""
+    n_old = old_sel.shape[0]
+    rows = _CLIP_BLOCK * _ROWS_PER_TRIANGLE
+    redone = {}  # block -> its rows, for the rare block that ran out
+    for b in range(n_blocks):
+        if full[b]:
+            lo, hi = b * _CLIP_BLOCK, min(n_old, (b + 1) * _CLIP_BLOCK)
+            room = rows
+            again = True
+            while again:
+                room *= 4
+                o = np.empty(room, dtype=np.int64)
+                nn = np.empty(room, dtype=np.int64)
+                a = np.empty(room)
+                stop, pairs[b], again = _clip_block(
+                    lo, hi, old_pts, old_tri, old_sel, new_pts, new_tri, new_sel, grid,
+                    o, nn, a, 0, room,
+                )  # fmt: skip
+            redone[b] = (o[:stop], nn[:stop], a[:stop])
+    total = 0
+    for b in range(n_blocks):
+        total += redone[b][0].shape[0] if full[b] else end[b] - b * rows
+    out_o = np.empty(total, dtype=np.int64)
+    out_n = np.empty(total, dtype=np.int64)
+    out_a = np.empty(total)
+    at = 0
+    for b in range(n_blocks):
+        if full[b]:
+            o, nn, a = redone[b]
+        else:
+            o = old_node[b * rows : end[b]]
+            nn = new_node[b * rows : end[b]]
+            a = area[b * rows : end[b]]
+        k = o.shape[0]
+        out_o[at : at + k] = o
+        out_n[at : at + k] = nn
+        out_a[at : at + k] = a
+        at += k
+    return out_o, out_n, out_a, pairs.sum()
+
+
+def clipped_pieces(old_pts, old_tri, old_sel, new_pts, new_tri, new_sel, parallel=False):
+    """Overlap areas of the quadrilaterals of triangles ``old_sel`` with those of ``new_sel``.
+
+    Returns ``(old_node, new_node, area, pairs)``: one row per non-empty piece (the old
+    quadrilateral's node, the new one's, the overlap area [m^2]) and the number of triangle
+    pairs that overlapped. Candidate pairs come from a uniform grid over the bounding boxes
+    of the new triangles (cell about the mean box size). The old triangles are taken in blocks
+    of ``_CLIP_BLOCK``, on the numba threads with ``parallel``; the rows come out in the same
+    order either way (so the same floats downstream).
+    """
+    n_old, n_new = old_sel.shape[0], new_sel.shape[0]
+    if n_new == 0 or n_old == 0:
+        return np.empty(0, np.int64), np.empty(0, np.int64), np.empty(0), 0
+    grid = _candidate_grid(new_pts, new_tri, new_sel)
+    n_blocks = (n_old + _CLIP_BLOCK - 1) // _CLIP_BLOCK
+    rows = n_blocks * _CLIP_BLOCK * _ROWS_PER_TRIANGLE
+    o, n, a = np.empty(rows, np.int64), np.empty(rows, np.int64), np.empty(rows)
+    end = np.empty(n_blocks, np.int64)
+    pairs = np.empty(n_blocks, np.int64)
+    full = np.empty(n_blocks, np.bool_)
+    args = (old_pts, old_tri, old_sel, new_pts, new_tri, new_sel, grid)
+    if parallel:
+        _clip_blocks_parallel(*args, n_blocks, o, n, a, end, pairs, full)
+    else:
+        _clip_blocks(*args, 0, n_blocks, o, n, a, end, pairs, full)
+    return _gather_blocks(*args, n_blocks, o, n, a, end, pairs, full)
 
 
 @njit(cache=True)

@@ -307,13 +307,21 @@ class DarcyFlow:
         self.state.set_pore_volume(pore_volume)
 
     def move(
-        self, mesh: TriangleMesh, pore_volume, permeability=None, *, triangle_permeability=None
+        self,
+        mesh: TriangleMesh,
+        pore_volume,
+        permeability=None,
+        *,
+        triangle_permeability=None,
+        keep_conductances: bool = False,
     ) -> None:
         """Move the nodes: the same triangles on new positions (``mesh = flow.mesh.moved(x)``).
 
         What the coupling does every coupling step. Conductances follow the new geometry with
         the permeability of each triangle side kept, or replaced when ``permeability`` (per
-        side, or scalar) or ``triangle_permeability`` is given; the new ``pore_volume``
+        side, or scalar) or ``triangle_permeability`` is given; with ``keep_conductances``
+        (no permeability given) they stay those of the previous geometry, for a motion too
+        small to change them (the caller's tolerance). The new ``pore_volume``
         [m^3] is applied at fixed fluid mass per node, as `set_pore_volume`. Vectorised and
         numba work only; the implicit scheme (liquid and gas) keeps its factorisation as a
         preconditioner while it converges within `Theta.max_reuse_iterations`.
@@ -326,7 +334,11 @@ class DarcyFlow:
             If a node's pressure would leave the fluid's range (nothing changes then).
         """
         self.state.move(
-            mesh, pore_volume, permeability, triangle_permeability=triangle_permeability
+            mesh,
+            pore_volume,
+            permeability,
+            triangle_permeability=triangle_permeability,
+            keep_conductances=keep_conductances,
         )
 
     def remesh(

@@ -263,14 +263,21 @@ class FlowState:
 
     # ----------------------------------------------------------------- motion
     def move(
-        self, mesh: TriangleMesh, pore_volume, permeability=None, *, triangle_permeability=None
+        self,
+        mesh: TriangleMesh,
+        pore_volume,
+        permeability=None,
+        *,
+        triangle_permeability=None,
+        keep_conductances: bool = False,
     ):
         """New node positions on the same triangles (``mesh = self.mesh.moved(x)``).
 
         Conductances are recomputed from the new geometry with the permeability of each
         triangle side kept (or replaced when ``permeability`` / ``triangle_permeability`` is
-        given); the new pore volume is applied at fixed fluid mass per node (as
-        `set_pore_volume`). The neighbour CSR and the sparsity pattern are kept.
+        given), or kept as they are with ``keep_conductances``; the new pore volume is applied
+        at fixed fluid mass per node (as `set_pore_volume`). The neighbour CSR and the
+        sparsity pattern are kept.
         """
         if not isinstance(mesh, TriangleMesh):
             raise ValueError(f"mesh must be a TriangleMesh, got {type(mesh).__name__}")
@@ -280,17 +287,24 @@ class FlowState:
                 "for a new triangulation use remesh"
             )
         vol = _check_volume(mesh, pore_volume)
-        if permeability is None and triangle_permeability is None:
+        given = permeability is not None or triangle_permeability is not None
+        if keep_conductances and given:
+            raise ValueError("keep_conductances cannot be used with a new permeability")
+        if not given:
             k_tri, mobility = self._k_tri, self._mobility
         else:
             k_tri = self._permeability_per_triangle_side(mesh, permeability, triangle_permeability)
             mobility = k_tri / self.fluid.viscosity
-        operator = _operator_from(mesh, mobility, self.thickness, self._csr)
+        if keep_conductances:
+            operator = self.operator
+        else:
+            operator = _operator_from(mesh, mobility, self.thickness, self._csr)
         p = self.undrained_pressure(vol)
         self.check_pressure_field(p, self.time, "move")
         self.mesh, self._k_tri, self._mobility, self.operator = mesh, k_tri, mobility, operator
         self.pressure, self.volume = p, vol
-        self.versions["operator"] += 1
+        if not keep_conductances:
+            self.versions["operator"] += 1
         self.versions["volume"] += 1
 
     def remesh(

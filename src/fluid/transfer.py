@@ -38,13 +38,15 @@ recommended use is to `DarcyFlow.move` first and remesh at equal positions.
 
 Cost: triangles with the same three nodes at the same positions in both meshes are matched in
 one pass (numba) and transferred quadrilateral by quadrilateral; only changed triangles are
-clipped, against candidates from a uniform grid.
+clipped, against candidates from a uniform grid, in blocks on the numba threads (the pieces
+come out in the same order on any thread count).
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
 
+import numba
 import numpy as np
 import scipy.sparse as sp
 
@@ -53,6 +55,9 @@ from particle_lattice.geometry.mesh import TriangleMesh
 from . import _overlap_kernels
 
 __all__ = ["TransferReport", "dual_cell_overlap", "transfer_mass"]
+
+#: Changed triangles from which the clipping runs on the numba threads.
+PARALLEL_MIN_CHANGED = 2048
 
 _FREE, _PRESCRIBED = 1, 2
 
@@ -131,9 +136,11 @@ def _clipped(old_mesh: TriangleMesh, new_mesh: TriangleMesh):
     matched_new[match[same]] = True
     old_sel = np.flatnonzero(~same).astype(np.int64)
     new_sel = np.flatnonzero(~matched_new).astype(np.int64)
+    parallel = old_sel.size >= PARALLEL_MIN_CHANGED and numba.get_num_threads() > 1
     o, n, a, pairs = _overlap_kernels.clipped_pieces(
-        old_mesh.points, old_mesh.triangles, old_sel, new_mesh.points, new_mesh.triangles, new_sel
-    )
+        old_mesh.points, old_mesh.triangles, old_sel, new_mesh.points, new_mesh.triangles,
+        new_sel, parallel,
+    )  # fmt: skip
     return match, (o, n, a), (int(old_sel.size), int(new_sel.size)), int(pairs)
 
 

@@ -813,38 +813,97 @@ def _areas(pts, tri, indptr, indices, area, nodal) -> int:
     return _areas_serial(pts, tri, indptr, indices, area, third, nodal)
 
 
+@njit(cache=True)
+def _topology(tri, n):
+    """Sides and node-to-triangle CSR of counter-clockwise triangles (one pass per node).
+
+    Returns ``(sides, triangle_sides, side_triangles, indptr, indices, slots, ok)``:
+
+    - ``indptr, indices, slots``: each node's triangles in ascending order, with the node's
+      local vertex slot in each;
+    - ``sides`` (n_sides, 2): the distinct sides ``(lo, hi)``, ``lo < hi``, in ascending
+      ``(lo, hi)``; ``triangle_sides[t, k]`` the side of local side ``k`` of ``t`` (from
+      vertex ``k + 1`` to ``k + 2``); ``side_triangles[s]`` the triangle on the left of
+      ``lo -> hi`` and the one on its right (-1: none);
+    - ``ok`` False when a side has two triangles on one side (non-manifold connectivity).
+    """
+    nt = tri.shape[0]
+    indptr = np.zeros(n + 1, dtype=np.int64)
+    for t in range(nt):
+        for k in range(3):
+            indptr[tri[t, k] + 1] += 1
+    for a in range(n):
+        indptr[a + 1] += indptr[a]
+    fill = indptr[:-1].copy()
+    indices = np.empty(3 * nt, dtype=np.int64)
+    slots = np.empty(3 * nt, dtype=np.int64)
+    for t in range(nt):
+        for k in range(3):
+            a = tri[t, k]
+            indices[fill[a]] = t
+            slots[fill[a]] = k
+            fill[a] += 1
+    cap = 3 * nt
+    sides = np.empty((cap, 2), dtype=np.int64)
+    side_triangles = np.full((cap, 2), -1, dtype=np.int64)
+    triangle_sides = np.empty((nt, 3), dtype=np.int64)
+    most = 0
+    for a in range(n):
+        most = max(most, indptr[a + 1] - indptr[a])
+    other = np.empty(2 * most, dtype=np.int64)  # a node's sides to higher nodes, per triangle
+    owner = np.empty(2 * most, dtype=np.int64)
+    local = np.empty(2 * most, dtype=np.int64)
+    ns = 0
+    ok = True
+    for lo in range(n):
+        m = 0
+        for q in range(indptr[lo], indptr[lo + 1]):
+            t = indices[q]
+            s = slots[q]
+            for h in range(2):  # the two local sides that touch lo: s + 2 and s + 1
+                k = (s + 2 - h) % 3
+                a = tri[t, (k + 1) % 3]
+                b = tri[t, (k + 2) % 3]
+                o = b if a == lo else a
+                if o > lo:
+                    # insertion by (other node, triangle): ascending, stable
+                    r = m
+                    while r > 0 and (other[r - 1] > o or (other[r - 1] == o and owner[r - 1] > t)):
+                        other[r] = other[r - 1]
+                        owner[r] = owner[r - 1]
+                        local[r] = local[r - 1]
+                        r -= 1
+                    other[r] = o
+                    owner[r] = t
+                    local[r] = k
+                    m += 1
+        r = 0
+        while r < m:
+            o = other[r]
+            sides[ns, 0] = lo
+            sides[ns, 1] = o
+            while r < m and other[r] == o:
+                t = owner[r]
+                k = local[r]
+                triangle_sides[t, k] = ns
+                col = 0 if tri[t, (k + 1) % 3] < tri[t, (k + 2) % 3] else 1
+                if side_triangles[ns, col] >= 0:
+                    ok = False
+                side_triangles[ns, col] = t
+                r += 1
+            ns += 1
+    return sides[:ns], triangle_sides, side_triangles[:ns], indptr, indices, slots, ok
+
+
 def _build(pts: np.ndarray, tri: np.ndarray, area: np.ndarray, source: np.ndarray) -> TriangleMesh:
     """Derive every array of a `TriangleMesh` from counter-clockwise triangles and their areas."""
-    n, nt = pts.shape[0], tri.shape[0]
+    n = pts.shape[0]
+    tri = np.ascontiguousarray(tri, dtype=np.int64)
     a = tri[:, [1, 2, 0]]  # start of local side k
     b = tri[:, [2, 0, 1]]  # end of local side k (counter-clockwise direction)
-    lo, hi = np.minimum(a, b), np.maximum(a, b)
-    keys = (lo * n + hi).ravel()
-    order_keys = np.argsort(keys, kind="stable")
-    sorted_keys = keys[order_keys]
-    first = np.ones(keys.size, dtype=bool)
-    first[1:] = sorted_keys[1:] != sorted_keys[:-1]
-    side_keys = sorted_keys[first]
-    inverse = np.empty(keys.size, dtype=np.int64)
-    inverse[order_keys] = np.cumsum(first) - 1
-    sides = np.column_stack([side_keys // n, side_keys % n]).astype(np.int64)
-    triangle_sides = inverse.reshape(nt, 3).astype(np.int64)
-    ns = sides.shape[0]
-    # a counter-clockwise triangle lies to the left of its directed side a -> b
-    left = (a < b).ravel()
-    side_triangles = np.full((ns, 2), -1, dtype=np.int64)
-    owner = np.repeat(np.arange(nt, dtype=np.int64), 3)
-    col = np.where(left, 0, 1)
-    flat_slot = inverse * 2 + col
-    if np.bincount(flat_slot, minlength=2 * ns).max() > 1:
+    sides, triangle_sides, side_triangles, indptr, indices, slots, ok = _topology(tri, n)
+    if not ok:
         raise ValueError("a side is shared by more than two triangles (non-manifold connectivity)")
-    side_triangles.ravel()[flat_slot] = owner
-    # node -> triangle CSR (stable sort keeps triangles ascending per node)
-    flat = tri.ravel()
-    order = np.argsort(flat, kind="stable")
-    counts = np.bincount(flat, minlength=n)
-    indptr = np.zeros(n + 1, dtype=np.int64)
-    np.cumsum(counts, out=indptr[1:])
     boundary_sides = np.flatnonzero(np.any(side_triangles < 0, axis=1)).astype(np.int64)
     boundary_face_nodes = sides[boundary_sides].ravel().astype(np.int64)
     topology = TriangleMesh(
@@ -854,8 +913,8 @@ def _build(pts: np.ndarray, tri: np.ndarray, area: np.ndarray, source: np.ndarra
         triangle_sides=triangle_sides,
         side_triangles=side_triangles,
         node_triangle_indptr=indptr,
-        node_triangle_indices=(order // 3).astype(np.int64),
-        node_triangle_slots=(order % 3).astype(np.int64),
+        node_triangle_indices=indices,
+        node_triangle_slots=slots,
         triangle_areas=area,
         nodal_areas=area,
         boundary_sides=boundary_sides,
