@@ -464,3 +464,28 @@ def test_factorisation_survives_a_small_pore_volume_change(mesh):
     flow.set_pore_volume(flow.pore_volume * 1.5)
     flow.advance(1.0)
     assert flow.factorizations == 2
+
+
+def test_liquid_stable_step_and_content_are_the_per_node_formulas(mesh):
+    # the liquid's explicit limit from the operator's cached row sums is the Gershgorin value
+    # min_a V_a / (B sum_b |C_ab|) of every node, and the books' content is the plain sums
+    from particle_lattice.fluid import _kernels
+
+    flow = _flow(mesh, pressure=np.linspace(0.0, 2e6, mesh.n_nodes))
+    st_ = flow.state
+    op = st_.operator
+    out = np.empty(mesh.n_nodes)
+    _kernels.gershgorin_steps(op.indptr, op.neighbours, op.conductance, st_.pressure,
+                              st_.volume, st_.roles, *st_.eos, out)  # fmt: skip
+    assert flow.stable_time_step() == out.min()  # the same floats
+    rows = np.bincount(np.repeat(np.arange(mesh.n_nodes), np.diff(op.indptr)),
+                       weights=np.abs(op.conductance), minlength=mesh.n_nodes)  # fmt: skip
+    free = st_.roles == 1
+    expected = np.min(st_.volume[free] / (WATER.bulk_modulus * rows[free]))
+    assert flow.stable_time_step() == pytest.approx(expected, rel=1e-14)
+    base, excess = st_.content()
+    f = st_.free
+    assert base == pytest.approx(np.sum(st_.volume[f]), rel=1e-15)
+    assert excess == pytest.approx(
+        np.sum(st_.volume[f] * st_.pressure[f] / WATER.bulk_modulus), rel=1e-14
+    )

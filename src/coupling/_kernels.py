@@ -311,3 +311,34 @@ def triangle_solid_thirds(pts, tri, radius, out):
         third = 0.5 * s / 3.0
         for v in range(3):
             out[tri[t, v]] += third
+
+
+@njit(cache=True)
+def pore_volume_rows(nodal_area, solid, t, inside, min_porosity, out):
+    """``out = max(t A_a - V_s,a, min_porosity V_s,a)`` on mesh nodes, 0 elsewhere [m^3].
+
+    Returns the first mesh node whose pore volume is not > 0 or whose solid volume is not
+    >= 0 (NaN included), else -1: one pass for `coupling.exchange.pore_volume`.
+    """
+    bad = -1
+    for a in range(out.shape[0]):
+        if not inside[a]:
+            out[a] = 0.0
+            continue
+        vs = solid[a]
+        vp = t * nodal_area[a] - vs
+        if min_porosity > 0.0:
+            vp = max(vp, min_porosity * vs)
+        out[a] = vp
+        if bad < 0 and not (vp > 0.0 and vs >= 0.0):
+            bad = a
+    return bad
+
+
+@njit(cache=True)
+def any_separated_side(bond_state, bond_side, separated):
+    """Whether a bond in state ``separated`` has a side in the mesh (``bond_side >= 0``)."""
+    for b in range(bond_state.shape[0]):
+        if bond_state[b] == separated and bond_side[b] >= 0:
+            return True
+    return False

@@ -118,21 +118,20 @@ def pore_volume(
     _check_positive("thickness", thickness, "[m]")
     if not (np.isfinite(min_porosity) and 0.0 <= min_porosity < 0.5):
         raise ValueError(f"min_porosity must be in [0, 0.5), got {min_porosity!r}")
-    vs = _nodal(mesh, solid_volume, "solid_volume")
-    vcell = float(thickness) * mesh.nodal_areas
-    vp = vcell - vs
-    inside = mesh.node_in_mesh
-    if min_porosity > 0:
-        vp = np.maximum(vp, min_porosity * vs)
-    bad = inside & ~((vp > 0) & (vs >= 0))
-    if bad.any():
-        a = int(np.flatnonzero(bad)[0])
+    vs = np.asarray(solid_volume, dtype=np.float64)
+    if vs.shape != (mesh.n_nodes,):
+        raise ValueError(f"solid_volume must have shape ({mesh.n_nodes},), got {vs.shape}")
+    vp = np.empty(mesh.n_nodes)
+    a = _kernels.pore_volume_rows(
+        mesh.nodal_areas, vs, float(thickness), mesh.node_in_mesh, float(min_porosity), vp
+    )
+    if a >= 0:
+        vcell = float(thickness) * mesh.nodal_areas[a]
         raise ValueError(
-            f"porosity of node {a} is {1 - vs[a] / vcell[a]:.6g}, outside (0, 1): its dual cell "
-            f"({vcell[a]:.6g} m^3) no longer holds its grain ({vs[a]:.6g} m^3); the mesh has "
+            f"porosity of node {a} is {1 - vs[a] / vcell:.6g}, outside (0, 1): its dual cell "
+            f"({vcell:.6g} m^3) no longer holds its grain ({vs[a]:.6g} m^3); the mesh has "
             "collapsed there (remesh, or a smaller step)"
         )
-    vp[~inside] = 0.0
     return vp
 
 

@@ -758,8 +758,7 @@ class _FluidLink:
             return self._permeability(model)
         if not self.spec.permeability.crack_flow:
             return None
-        sep = model.bonds.state == solid.SEPARATED
-        if np.any(sep & (self.bond_side >= 0)):
+        if _kernels.any_separated_side(model.bonds.state, self.bond_side, solid.SEPARATED):
             return self._permeability(model)
         return None
 

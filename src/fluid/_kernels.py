@@ -338,6 +338,54 @@ def gershgorin_steps(indptr, nbr, cond, p, vol, state, kind, bulk, pref, gamma, 
         out[a] = 2.0 * vol[a] * da / row if row > 0.0 else np.inf
 
 
+@njit(cache=True)
+def liquid_row_sums(indptr, cond, out):
+    """``out[a] = sum_b 2 |C_ab|`` [m^3/(Pa s)]: the liquid's Gershgorin row sums (no pressure)."""
+    for a in range(indptr.shape[0] - 1):
+        row = 0.0
+        for e in range(indptr[a], indptr[a + 1]):
+            row += 2.0 * abs(cond[e])
+        out[a] = row
+
+
+@njit(cache=True)
+def liquid_stable_step(rows, vol, state, bulk):
+    """``min_a 2 V_a / (B R_a)`` over free nodes with a flow [s]; ``inf`` if none.
+
+    `gershgorin_steps`' liquid value, from the row sums of `liquid_row_sums`.
+    """
+    best = np.inf
+    da = 1.0 / bulk
+    for a in range(rows.shape[0]):
+        if state[a] == 1 and rows[a] > 0.0:
+            step = 2.0 * vol[a] * da / rows[a]
+            if step < best:
+                best = step
+    return best
+
+
+@njit(cache=True)
+def liquid_content(p, vol, free, pref, bulk):
+    """``(sum V_a, sum V_a (p_a - p_ref) / B)`` over the free nodes [m^3].
+
+    One pass with compensated (Neumaier) sums: the books compare these totals to round-off,
+    and a plain running sum over 10^5 nodes could lose more than pairwise summation does.
+    """
+    base, c_base = 0.0, 0.0
+    excess, c_excess = 0.0, 0.0
+    for i in range(free.shape[0]):
+        a = free[i]
+        v = vol[a]
+        t = base + v
+        c_base += (base - t) + v if abs(base) >= abs(v) else (v - t) + base
+        base = t
+        e = v * ((p[a] - pref) / bulk)
+        t = excess + e
+        c_excess += (excess - t) + e if abs(excess) >= abs(e) else (e - t) + excess
+        excess = t
+    return base + c_base, excess + c_excess
+
+
 @njit(cache=True, parallel=True)
 def gas_jacobian(indptr, nbr, cond, diag_pos, p, r, dr, out):
     """Jacobian of the gas mass outflow ``F`` into CSR data ``out`` (pattern = operator + diagonal).

@@ -454,7 +454,7 @@ class DarcyFlow:
 
         snapshot = state.snapshot()
         try:
-            if not self.inflow_bcs and not np.any(state.operator.conductance):
+            if not self.inflow_bcs and not state.operator.conducts:
                 # nothing can flow (a dry rock under a blast): the pressures stay, the
                 # prescribed ones take their new values, no scheme and no solve
                 p_new = state.pressure.copy()

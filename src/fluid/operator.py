@@ -21,6 +21,7 @@ angle (mostly on the boundary) can carry a negative conductance.
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numba
@@ -109,6 +110,18 @@ class FlowOperator:
     def n_nodes(self) -> int:
         """Number of nodes."""
         return self.mesh.n_nodes
+
+    @functools.cached_property
+    def liquid_row_sums(self) -> np.ndarray:
+        """``sum_b 2 |C_ab|`` of every node [m^3/(Pa s)]: the liquid's explicit limit rows."""
+        out = np.empty(self.n_nodes)
+        _kernels.liquid_row_sums(self.indptr, self.conductance, out)
+        return out
+
+    @functools.cached_property
+    def conducts(self) -> bool:
+        """Whether any side has a nonzero conductance (else nothing can flow)."""
+        return bool(np.any(self.conductance))
 
     @property
     def triangle_mobility(self) -> np.ndarray:

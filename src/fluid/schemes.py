@@ -105,8 +105,12 @@ def stable_time_step(state, solver, method: str = "gershgorin") -> float:
         return solver.spectral_step(state)
     if method != "gershgorin":
         raise ValueError(f"method must be 'gershgorin' or 'spectral', got {method!r}")
-    out = np.empty(state.mesh.n_nodes)
     op = state.operator
+    kind, bulk = state.eos[0], state.eos[1]
+    if kind == _kernels.LIQUID:  # no pressure in the rows: kept with the operator
+        return float(_kernels.liquid_stable_step(op.liquid_row_sums, state.volume, state.roles,
+                                                 bulk))  # fmt: skip
+    out = np.empty(state.mesh.n_nodes)
     _kernels.gershgorin_steps(
         op.indptr,
         op.neighbours,

@@ -534,9 +534,9 @@ class FlowState:
         f = self.free
         kind, bulk, pref, _ = self.eos
         if kind == _kernels.LIQUID:
-            excess = (self.pressure[f] - pref) / bulk
-        else:
-            excess = self.fluid.relative_density(self.pressure[f]) - 1.0
+            base, excess = _kernels.liquid_content(self.pressure, self.volume, f, pref, bulk)
+            return float(base), float(excess)
+        excess = self.fluid.relative_density(self.pressure[f]) - 1.0
         v = self.volume[f]
         return float(np.sum(v)), float(np.sum(v * excess))
 

@@ -510,7 +510,8 @@ def flipped_to_delaunay(mesh: TriangleMesh, positions) -> TriangleMesh:
     with the Delaunay triangulation of that domain; on a convex point set with no removed
     triangle this is `delaunay_mesh` (``max_side_factor=None``) of the new positions. The cost
     is one pass over the triangles plus a few operations per flip, against a Qhull
-    triangulation for `delaunay_mesh`. ``triangle_source`` keeps the rows of ``mesh``.
+    triangulation for `delaunay_mesh`. The triangles keep their rows (a flip rewrites its two
+    in place), and ``triangle_source`` with them.
 
     Parameters
     ----------
@@ -534,9 +535,9 @@ def flipped_to_delaunay(mesh: TriangleMesh, positions) -> TriangleMesh:
         raise ValueError("flipped_to_delaunay: the flips did not converge (rebuild the mesh)")
     if flips == 0:
         return moved
-    order = np.lexsort((tri.max(axis=1), tri.min(axis=1)))
-    tri = np.ascontiguousarray(tri[order])
-    return _build(moved.points, tri, moved.triangle_areas, moved.triangle_source[order])
+    # each flip rewrites its two triangles in their own rows: the order (and so the locality
+    # of the triangle passes) of the mesh is kept, and so is triangle_source
+    return _build(moved.points, tri, moved.triangle_areas, moved.triangle_source)
 
 
 #: Relative tolerance of the in-circle test of `flipped_to_delaunay` (of the products of the
