@@ -12,6 +12,11 @@ up, then timed for at least 1 s (0.2 s in ``quick``), best of 3:
   the breakdown of the exchange from the simulation's timings: ``solid_to_fluid_s`` (mesh
   motion, pore volume, permeability, undrained update), ``fluid_s`` (the fluid's own step),
   ``fluid_to_solid_s`` (pressure forces);
+  The random velocities move the particles about 1e-6 radii per step, so the conductances
+  are kept (``RemeshPolicy.conductance_motion``, default 1e-4 radii; the record gives
+  ``conductance_builds_per_step``);
+- ``coupled_step_fresh_conductances`` (explicit fluid): the same with the conductances taken
+  at every step (``conductance_motion=0``), against the same parts;
 - ``solid_step``: `solid.LatticeModel.step` of the same model alone;
 - ``fluid_step``: `fluid.DarcyFlow.advance` over the same step, mesh fixed;
 - ``solid_via_simulation``: a dry `Simulation` (no fluid) against `LatticeModel.step`
@@ -62,7 +67,7 @@ TARGET_RATIO, TARGET_EXCHANGE, TARGET_REMESH_S, TARGET_OVERHEAD = 1.5, 0.2, 0.5,
 REPAIR_SHEAR, REPAIR_BAND = 1.0, 0.1  # remesh_flips: shear strain in a band of this height
 
 
-def build(n_particles: int, scheme: str, seed: int = 0):
+def build(n_particles: int, scheme: str, seed: int = 0, conductance_motion: float = 1e-4):
     """A saturated lattice model and its Simulation at the coupled default step."""
     side = int(round(math.sqrt(n_particles)))
     micro = solid.triangular_micro_parameters(
@@ -84,7 +89,10 @@ def build(n_particles: int, scheme: str, seed: int = 0):
         pressure=1e5,
         pressure_bcs=(fluid.PressureBC(left, 0.0),),
         scheme=SCHEMES[scheme],
-        remesh=RemeshPolicy(min_angle=0.0, max_displacement=1e9),  # timed without rebuilds
+        # timed without rebuilds; the conductances by the default policy, or every step (0)
+        remesh=RemeshPolicy(
+            min_angle=0.0, max_displacement=1e9, conductance_motion=conductance_motion
+        ),  # fmt: skip
     )
     sim = Simulation(model, spec)
     dt = sim.auto_time_step()
@@ -147,29 +155,33 @@ def _paired(fn, ref, min_wall: float, repeats: int = 5) -> tuple[int, float, flo
     return steps, best, other, best_ref
 
 
+def _coupled_record(sim, base: dict, kernel: str, min_wall: float) -> dict:
+    """One timed `Simulation.run` record with its breakdown and conductance builds."""
+    link = sim.link
+    t0, s0 = dict(link.timings), sim.step
+    builds0 = link.flow.state.versions["operator"]
+    steps, wall, other = _timed(lambda k: sim.run(steps=k), min_wall)
+    # the parts' mean per step over every call (the timings accumulate)
+    all_steps = max(sim.step - s0, 1)
+    parts = {k: (link.timings[k] - t0[k]) / all_steps
+             for k in ("solid_to_fluid", "fluid", "fluid_to_solid")}  # fmt: skip
+    coupled_s = wall / steps
+    exchange = parts["solid_to_fluid"] + parts["fluid_to_solid"]
+    builds = (link.flow.state.versions["operator"] - builds0) / all_steps
+    return {**base, "kernel": kernel, "steps": steps, "wall_s": wall, "step_s": coupled_s,
+            **{f"{k}_s": v for k, v in parts.items()}, "exchange_share": exchange / coupled_s,
+            "conductance_builds_per_step": builds, "load_1min": _load_1min(),
+            "other_cpu": other}  # fmt: skip
+
+
 def measure(n: int, scheme: str, threads: int, min_wall: float) -> list[dict]:
     """Records of one size, scheme and thread count."""
     numba.set_num_threads(threads)
     model, sim = build(n, scheme)
     base = {"n_particles": model.particles.n, "threads": threads, "scheme": scheme}
-    recs = []
     link = sim.link
-
-    def coupled(k):
-        sim.run(steps=k)
-
-    t0 = dict(link.timings)
-    steps, wall, other = _timed(coupled, min_wall)
-    # the parts' mean per step over every call (the timings accumulate)
-    total = {k: link.timings[k] - t0[k] for k in link.timings}
-    all_steps = sim.step
-    coupled_s = wall / steps
-    parts = {k: total[k] / max(all_steps, 1) for k in ("solid_to_fluid", "fluid", "fluid_to_solid")}
-    exchange = parts["solid_to_fluid"] + parts["fluid_to_solid"]
-    recs.append({**base, "kernel": "coupled_step", "steps": steps, "wall_s": wall,
-                 "step_s": coupled_s, **{f"{k}_s": v for k, v in parts.items()},
-                 "exchange_share": exchange / coupled_s, "load_1min": _load_1min(),
-                 "other_cpu": other})  # fmt: skip
+    recs = [_coupled_record(sim, base, "coupled_step", min_wall)]
+    coupled_s = recs[0]["step_s"]
     steps, wall, other = _timed(model.step, min_wall)
     solid_s = wall / steps
     recs.append({**base, "kernel": "solid_step", "steps": steps, "wall_s": wall,
@@ -185,6 +197,11 @@ def measure(n: int, scheme: str, threads: int, min_wall: float) -> list[dict]:
     recs.append({**base, "kernel": "fluid_step", "steps": steps, "wall_s": wall,
                  "step_s": fluid_s, "load_1min": _load_1min(), "other_cpu": other})  # fmt: skip
     recs[0]["ratio_to_parts"] = coupled_s / (solid_s + fluid_s)
+    if scheme == "explicit":  # the conductances taken at every step, for comparison
+        _, fresh = build(n, scheme, conductance_motion=0.0)
+        rec = _coupled_record(fresh, base, "coupled_step_fresh_conductances", min_wall)
+        rec["ratio_to_parts"] = rec["step_s"] / (solid_s + fluid_s)
+        recs.append(rec)
     if scheme == "explicit":
         dry = Simulation(model)
         steps, wall, other, direct = _paired(lambda k: dry.run(steps=k), model.step, min_wall)
@@ -215,7 +232,7 @@ def measure(n: int, scheme: str, threads: int, min_wall: float) -> list[dict]:
 
 def format_table(records: list[dict]) -> str:
     """Fixed-width table of the records."""
-    head = (f"{'kernel':<22} {'n':>7} {'thr':>3} {'scheme':<9} {'steps':>6} {'step_s':>10} "
+    head = (f"{'kernel':<32} {'n':>7} {'thr':>3} {'scheme':<9} {'steps':>6} {'step_s':>10} "
             f"{'exch%':>6} {'ratio':>6} {'ovh%':>6} {'load':>5} {'other':>5}")  # fmt: skip
     lines = [head, "-" * len(head)]
     for r in records:
@@ -223,7 +240,7 @@ def format_table(records: list[dict]) -> str:
         ratio = f"{r['ratio_to_parts']:.2f}" if "ratio_to_parts" in r else ""
         ovh = f"{100 * r['overhead']:.1f}" if "overhead" in r else ""
         lines.append(
-            f"{r['kernel']:<22} {r['n_particles']:>7d} {r['threads']:>3d} {r['scheme']:<9} "
+            f"{r['kernel']:<32} {r['n_particles']:>7d} {r['threads']:>3d} {r['scheme']:<9} "
             f"{r['steps']:>6d} {r['step_s']:>10.3e} {ex:>6} {ratio:>6} {ovh:>6} "
             f"{r['load_1min']:>5.2f} {r['other_cpu']:>5.2f}"
         )
@@ -256,7 +273,7 @@ def run(quick: bool = False, threads: list[int] | None = None) -> list[dict]:
         numba.set_num_threads(initial)
     print(format_table(records))
     for r in records:
-        if r["kernel"] == "coupled_step":
+        if r["kernel"] in ("coupled_step", "coupled_step_fresh_conductances"):
             ok = r["ratio_to_parts"] <= TARGET_RATIO and r["exchange_share"] <= TARGET_EXCHANGE
             print(f"target coupled <= {TARGET_RATIO} x parts and exchange <= 20 % "
                   f"(n={r['n_particles']} {r['scheme']} thr={r['threads']}): "

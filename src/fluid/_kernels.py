@@ -339,6 +339,16 @@ def gershgorin_steps(indptr, nbr, cond, p, vol, state, kind, bulk, pref, gamma, 
 
 
 @njit(cache=True)
+def first_invalid_volume(vol, inside):
+    """First node whose pore volume is not finite, negative, or not > 0 on the mesh; else -1."""
+    for a in range(vol.shape[0]):
+        v = vol[a]
+        if not (v >= 0.0 and v < np.inf) or (inside[a] and not v > 0.0):
+            return a
+    return -1
+
+
+@njit(cache=True)
 def liquid_row_sums(indptr, cond, out):
     """``out[a] = sum_b 2 |C_ab|`` [m^3/(Pa s)]: the liquid's Gershgorin row sums (no pressure)."""
     for a in range(indptr.shape[0] - 1):

@@ -624,10 +624,8 @@ def _check_volume(mesh: TriangleMesh, pore_volume) -> np.ndarray:
     n = mesh.n_nodes
     if v.shape != (n,):
         raise ValueError(f"pore_volume must have shape ({n},), got {v.shape}")
-    inside = mesh.node_in_mesh
-    bad = ~np.isfinite(v) | (v < 0) | (inside & ~(v > 0))
-    if bad.any():
-        a = int(np.flatnonzero(bad)[0])
+    a = _kernels.first_invalid_volume(v, mesh.node_in_mesh)
+    if a >= 0:
         raise ValueError(
             f"pore_volume must be finite, > 0 on mesh nodes and >= 0 elsewhere [m^3], "
             f"got {v[a]!r} at node {a}"
