@@ -1,6 +1,7 @@
 """Explosive loading of blastholes through the fluid boundary (docs/blasting.md).
 
-A blasthole is a hole in the packing (its disks removed, `geometry.remove_in_circles`). Its wall
+A blasthole is a hole in the packing (its disks removed, `geometry.remove_in_circles`; in a
+vertical section a slot along the charge column, `geometry.remove_in_capsules`). Its wall
 particles are the nodes of the fluid mesh's boundary loop around the hole's centre, and they feel
 the hole's pressure the way every fluid boundary does (`coupling.exchange.pressure_forces`:
 ``-t P L n`` on each boundary face), never as hand-made forces:
@@ -238,6 +239,38 @@ class Blasthole:
         [m]; None: fully coupled (the charge fills the hole).
     delay : float
         Firing time [s], >= 0.
+    length : float
+        Length [m] of the hole's axis in the plane, >= 0. 0 (the default): the hole is the
+        circle of ``radius`` around ``centre`` (a plan view: an infinitely long cylinder).
+        > 0: the hole is a slot, the capsule of ``radius`` around the segment of ``length``
+        centred at ``centre`` (a vertical section along the charge column:
+        `geometry.remove_in_capsules`), ``length + 2 radius`` long in all. The stemming above
+        the charge is rock: the slot stops below the collar.
+    angle : float
+        Angle of the axis from the vertical [degrees], in [-90, 90] (positive towards +x);
+        used only for a slot.
+    spacing : float or None
+        For a slot only: the spacing [m] of the real holes along their row, across the section
+        (> the hole diameter). None: the slot is a continuous planar charge across the
+        section's thickness. Given: the slot carries the row's charge spread along the row
+        (see below).
+
+    Charge in a section. Without ``spacing`` the charge fills the slot's width ``2 r_c``
+    (``r_c`` the charge radius) along the whole axis, end caps included: area
+    ``2 r_c L + pi r_c^2`` (`charge_area`), and the wall pressure of the prescribed laws is
+    the real (cylindrical) hole's, `Explosive.hole_pressure` (the decoupling law of the 3D
+    cylinders, ``(r_c / r_h)^2`` volume ratio). Such a slot is a wall of explosive: at
+    gigapascals a plane wave crushes everything within the charge length (docs/blasting.md).
+    With ``spacing = S`` the slot stands for a row of holes ``S`` apart:
+
+    - the prescribed laws' wall pressure is the hole's times ``2 r_h / S``: the same wall force
+      (and impulse) per metre of the row as the row of cylinders, ``P 2 r_h`` per hole each
+      ``S``;
+    - `ExplosionGas` puts the real charge per metre of the row into the slot: area
+      ``pi r_c^2 (L + 2 r_c) / S`` (the column of the slot's full length, ``pi r_c^2`` in
+      cross-section), expanding polytropically in the slot's void.
+
+    The stemming above the charge is rock in both cases: the slot stops below the collar.
     """
 
     centre: tuple
@@ -246,6 +279,9 @@ class Blasthole:
     explosive: Explosive = field(default_factory=lambda: EXPLOSIVES["anfo"])
     charge_radius: float | None = None
     delay: float = 0.0
+    length: float = 0.0
+    angle: float = 0.0
+    spacing: float | None = None
 
     def __post_init__(self):
         c = np.asarray(self.centre, dtype=float)
@@ -273,19 +309,70 @@ class Blasthole:
             )
         if not (np.isfinite(self.delay) and self.delay >= 0):
             raise ValueError(f"Blasthole.delay must be a finite time >= 0 [s], got {self.delay!r}")
+        if not (np.isfinite(self.length) and self.length >= 0):
+            raise ValueError(
+                f"Blasthole.length must be a finite length >= 0 [m] (0: a circle), "
+                f"got {self.length!r}"
+            )
+        if not (np.isfinite(self.angle) and -90.0 <= self.angle <= 90.0):
+            raise ValueError(
+                f"Blasthole.angle must be in [-90, 90] degrees from the vertical, "
+                f"got {self.angle!r}"
+            )
+        if self.spacing is not None:
+            if self.length == 0.0:
+                raise ValueError(
+                    "Blasthole.spacing applies to a slot (length > 0, a vertical section), "
+                    f"got spacing={self.spacing!r} with length 0"
+                )
+            _positive("Blasthole", "spacing", self.spacing, "[m]", 2.0 * self.radius)
 
     @property
     def peak_pressure(self) -> float:
-        """Peak hole pressure [Pa]: the law's, or the explosive's hole pressure."""
+        """Peak pressure on the wall [Pa]: `hole_pressure` times `row_factor`."""
+        if self.spacing is None:
+            return self.hole_pressure
+        return self.hole_pressure * self.row_factor
+
+    @property
+    def hole_pressure(self) -> float:
+        """Peak pressure in the real hole [Pa]: the law's ``peak`` or the explosive's."""
         peak = getattr(self.law, "peak", None)
         if peak is not None:
             return float(peak)
         return self.explosive.hole_pressure(self.charge_radius, self.radius)
 
+    @property
+    def row_factor(self) -> float:
+        """``2 r_h / S`` for a slot with a ``spacing``, else 1: the wall pressure's share [-]."""
+        if self.spacing is None:
+            return 1.0
+        return 2.0 * self.radius / self.spacing
+
+    @property
+    def is_slot(self) -> bool:
+        """Whether the hole is a slot (``length > 0``, a vertical section) or a circle."""
+        return self.length > 0.0
+
     def charge_area(self) -> float:
-        """Cross-section of the charge [m^2]."""
+        """Area of the charge in the plane [m^2].
+
+        ``pi r_c^2`` for a circle; ``2 r_c L + pi r_c^2`` for a slot of axis length ``L`` (the
+        charge fills the slot's width ``2 r_c`` along the axis, end caps included); for a slot
+        with a ``spacing`` ``S``, the row's charge per metre of the row,
+        ``pi r_c^2 (L + 2 r_c) / S``.
+        """
         rc = self.radius if self.charge_radius is None else self.charge_radius
+        if self.spacing is not None:
+            return math.pi * rc * rc * (self.length + 2.0 * rc) / self.spacing
+        if self.length > 0.0:
+            return 2.0 * rc * self.length + math.pi * rc * rc
         return math.pi * rc * rc
+
+    def hole_area(self) -> float:
+        """Area of the hole in the plane [m^2]: ``pi r^2``, or ``2 r L + pi r^2`` for a slot."""
+        r = self.radius
+        return 2.0 * r * self.length + math.pi * r * r
 
 
 @dataclass(frozen=True)

@@ -224,8 +224,16 @@ def build_scene(scene: sc.Scene) -> BuiltScene:
     info = scene.scene
     pk = _packing(scene.packing, info.seed)
     holes = [h for _, h in sc.all_holes(scene)]
-    if holes:
+    if holes and all(sc._hole_length(h) == 0.0 for h in holes):
         pk, _ = geometry.remove_in_circles(pk, [h.centre for h in holes], [h.radius for h in holes])
+    elif holes:  # slots (blastholes in a vertical section) among them
+        pk, _ = geometry.remove_in_capsules(
+            pk,
+            [h.centre for h in holes],
+            [h.radius for h in holes],
+            [sc._hole_length(h) for h in holes],
+            [float(getattr(h, "angle", 0.0)) for h in holes],
+        )
         if pk.n < 2:
             raise SceneError("holes", "leave fewer than two particles")
     order = geometry.morton_order(pk.position)
@@ -416,6 +424,9 @@ def _blast(scene: sc.Scene, x: np.ndarray, joint_aperture):
             explosive=explosive,
             charge_radius=h.charge_radius,
             delay=h.delay,
+            length=h.length,
+            angle=h.angle,
+            spacing=h.spacing,
         )
         for h in scene.blastholes
     )

@@ -29,6 +29,8 @@ from typing import Any
 
 import numpy as np
 
+from particle_lattice import geometry
+
 __all__ = [
     "SCENE_FORMAT_VERSION",
     "SceneError",
@@ -465,7 +467,12 @@ class Hole:
 
 @dataclass(frozen=True, kw_only=True)
 class BlastholeSpec:
-    """``[[blastholes]]``: a charged hole (docs/blasting.md); its disks are removed as a hole's."""
+    """``[[blastholes]]``: a charged hole (docs/blasting.md); its disks are removed as a hole's.
+
+    ``length > 0`` makes it a slot, the capsule of ``radius`` around the axis of that length
+    at ``angle`` from the vertical: a charge column in a vertical section; ``spacing`` then
+    spreads the charge of a row of holes that far apart over the section.
+    """
 
     centre: tuple = spec(kind="vec2", unit="m", doc="Centre (x, y).")
     radius: float = spec(kind="float", unit="m", lo=0.0, lo_open=True, doc="Hole radius.")
@@ -473,6 +480,15 @@ class BlastholeSpec:
         None, kind="float", unit="m", lo=0.0, lo_open=True, doc="Charge radius (default: full)."
     )
     delay: float = spec(0.0, kind="float", unit="s", lo=0.0, doc="Firing time.")
+    length: float = spec(
+        0.0, kind="float", unit="m", lo=0.0, doc="Slot axis length (0: a circle; a section)."
+    )
+    angle: float = spec(
+        0.0, kind="float", unit="deg", lo=-90.0, hi=90.0, doc="Slot axis from the vertical."
+    )
+    spacing: float | None = spec(
+        None, kind="float", unit="m", lo=0.0, lo_open=True, doc="Slot: holes' spacing in the row."
+    )
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -1085,8 +1101,39 @@ def remaining_centres(scene: Scene) -> np.ndarray | None:
     keep = np.ones(x.shape[0], dtype=bool)
     for _, h in all_holes(scene):
         limit = h.radius * (1.0 - 1e-9)
-        keep &= np.sum((x - np.asarray(h.centre)) ** 2, axis=1) >= limit * limit
+        if _hole_length(h) > 0.0:
+            a, b = _hole_axis(h)
+            keep &= geometry.distance_to_segment(x, a, b) >= limit
+        else:
+            keep &= np.sum((x - np.asarray(h.centre)) ** 2, axis=1) >= limit * limit
     return x[keep]
+
+
+def _hole_length(h) -> float:
+    """Axis length of a hole [m]: a blasthole's ``length`` (0 for a circle and ``[[holes]]``)."""
+    return float(getattr(h, "length", 0.0))
+
+
+def _hole_axis(h) -> tuple:
+    """End points of a hole's axis [m] (the centre twice for a circle)."""
+    return geometry.capsule_axis(h.centre, _hole_length(h), float(getattr(h, "angle", 0.0)))
+
+
+def _segments_distance(a, b, c, d) -> float:
+    """Shortest distance [m] between the segments ``a``-``b`` and ``c``-``d`` in the plane."""
+    a, b, c, d = (np.asarray(v, dtype=float) for v in (a, b, c, d))
+
+    def cross(o, p, q):
+        return (p[0] - o[0]) * (q[1] - o[1]) - (p[1] - o[1]) * (q[0] - o[0])
+
+    d1, d2 = cross(c, d, a), cross(c, d, b)
+    d3, d4 = cross(a, b, c), cross(a, b, d)
+    if d1 * d2 < 0 and d3 * d4 < 0:
+        return 0.0  # they cross
+    pts = np.array([a, b])
+    dist = geometry.distance_to_segment(pts, c, d).min()
+    dist = min(dist, geometry.distance_to_segment(np.array([c, d]), a, b).min())
+    return float(dist)
 
 
 def check_region(path: str, region, centres: np.ndarray | None, rect, margin) -> None:
@@ -1194,9 +1241,10 @@ def validate(scene: Scene) -> None:
     holes = all_holes(scene)
     for k, (path, h) in enumerate(holes):
         cx, cy = h.centre
-        if not (rect[0] - h.radius < cx < rect[1] + h.radius) or not (
-            rect[2] - h.radius < cy < rect[3] + h.radius
-        ):
+        ha, hb = _hole_axis(h)
+        lo_x, hi_x = min(ha[0], hb[0]) - h.radius, max(ha[0], hb[0]) + h.radius
+        lo_y, hi_y = min(ha[1], hb[1]) - h.radius, max(ha[1], hb[1]) + h.radius
+        if not (lo_x < rect[1] and hi_x > rect[0]) or not (lo_y < rect[3] and hi_y > rect[2]):
             raise SceneError(
                 f"{path}.centre",
                 f"the hole {_describe(h)} lies outside the packing [{_num(rect[0])}, "
@@ -1204,14 +1252,25 @@ def validate(scene: Scene) -> None:
             )
         for q in range(k):
             opath, o = holes[q]
-            dist = math.hypot(cx - o.centre[0], cy - o.centre[1])
+            if _hole_length(h) == 0.0 and _hole_length(o) == 0.0:
+                dist = math.hypot(cx - o.centre[0], cy - o.centre[1])
+                what = "centres"
+            else:
+                dist = _segments_distance(ha, hb, *_hole_axis(o))
+                what = "axes"
             if dist < h.radius + o.radius:
                 raise SceneError(
                     path,
-                    f"overlaps {opath}: centres {dist:.6g} m apart, radii add up to "
+                    f"overlaps {opath}: {what} {dist:.6g} m apart, radii add up to "
                     f"{h.radius + o.radius:.6g} m (holes must not overlap)",
                 )
     for k, h in enumerate(scene.blastholes):
+        if h.spacing is not None and (h.length == 0.0 or h.spacing <= 2.0 * h.radius):
+            raise SceneError(
+                f"blastholes[{k}].spacing",
+                f"needs a slot (length > 0) and must exceed the hole diameter "
+                f"{_num(2.0 * h.radius)} [m], got {_num(h.spacing)} with length {_num(h.length)}",
+            )
         if h.charge_radius is not None and h.charge_radius > h.radius:
             raise SceneError(
                 f"blastholes[{k}].charge_radius",

@@ -36,6 +36,9 @@ from .periodic import (
 from .random_packing import RECOMMENDED_BOND_GAP, periodic_random_packing, random_packing
 from .regions import (
     boundary_strip,
+    capsule_axis,
+    distance_to_segment,
+    remove_in_capsules,
     remove_in_circles,
     select_annulus,
     select_box,
@@ -52,8 +55,10 @@ __all__ = [
     "assign_joint_class",
     "bonds_crossing",
     "boundary_strip",
+    "capsule_axis",
     "classify_bonds",
     "delaunay_mesh",
+    "distance_to_segment",
     "flipped_to_delaunay",
     "drop_inter_grain_bonds",
     "find_bonds",
@@ -67,6 +72,7 @@ __all__ = [
     "periodic_triangular_lattice",
     "random_packing",
     "remove_crossing_bonds",
+    "remove_in_capsules",
     "remove_in_circles",
     "segments_intersect",
     "select_annulus",

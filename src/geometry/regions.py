@@ -1,4 +1,4 @@
-"""Region helpers: remove disks inside circles (holes, boreholes), select sets by region."""
+"""Region helpers: remove disks inside circles or capsules (holes, blastholes), select sets."""
 
 from __future__ import annotations
 
@@ -50,6 +50,108 @@ def remove_in_circles(packing: Packing, centres, radii) -> tuple[Packing, np.nda
         inside |= np.sum((packing.position - ck) ** 2, axis=1) < limit * limit
     kept = np.flatnonzero(~inside)
     return packing.subset(kept), kept
+
+
+def capsule_axis(centre, length: float, angle_deg: float) -> tuple[np.ndarray, np.ndarray]:
+    """End points ``(a, b)`` [m] of a capsule's axis.
+
+    The axis is the segment of ``length`` [m] centred at ``centre`` [m], at ``angle_deg``
+    [degrees] from the vertical (positive towards +x); the upper end is
+    ``b = centre + length / 2 (sin angle, cos angle)``, ``a`` the lower one.
+    """
+    c = _centre(centre)
+    _capsule_numbers(length, angle_deg)
+    th = np.radians(float(angle_deg))
+    half = 0.5 * float(length) * np.array([np.sin(th), np.cos(th)])
+    return c - half, c + half
+
+
+def distance_to_segment(points, a, b) -> np.ndarray:
+    """Distance [m] of each point (n, 2) to the segment ``a``-``b`` (a point when ``a == b``).
+
+    Shape (n,). The foot of the perpendicular is clamped to the segment's ends.
+    """
+    x = _points("points", points)
+    a = _centre(a)
+    b = _centre(b)
+    d = b - a
+    dd = float(d @ d)
+    rel = x - a
+    if dd == 0.0:
+        return np.sqrt(np.sum(rel * rel, axis=1))
+    s = np.clip(rel @ d / dd, 0.0, 1.0)
+    q = rel - s[:, None] * d
+    return np.sqrt(np.sum(q * q, axis=1))
+
+
+def remove_in_capsules(
+    packing: Packing, centres, radii, lengths, angles_deg
+) -> tuple[Packing, np.ndarray]:
+    """Remove every disk whose centre lies strictly inside any of the given capsules.
+
+    A capsule (stadium) is the set of points within ``radius`` of its axis, the segment of
+    ``length`` centred at ``centre`` at ``angle`` from the vertical (`capsule_axis`): a
+    blasthole's charge column seen in a vertical section. A centre at distance ``d`` from the
+    axis is removed when ``d < r (1 - CIRCLE_TOLERANCE)``, as for `remove_in_circles`; a capsule
+    of length 0 is a circle and removes exactly what `remove_in_circles` removes.
+
+    Parameters
+    ----------
+    packing : Packing
+    centres : array_like, shape (k, 2)
+        Centres of the axes [m].
+    radii : array_like, shape (k,)
+        Radii [m] (> 0): half the width of the slot.
+    lengths : array_like, shape (k,)
+        Axis lengths [m] (>= 0; 0 is a circle). The capsule is ``length + 2 radius`` long.
+    angles_deg : array_like, shape (k,)
+        Axis angles from the vertical [degrees], in [-90, 90].
+
+    Returns
+    -------
+    (Packing, ndarray)
+        The remaining packing and the indices (into the input) of the kept disks.
+    """
+    if not isinstance(packing, Packing):
+        raise TypeError(f"packing must be a geometry.Packing, got {type(packing).__name__}")
+    c = np.atleast_2d(_floats("centres", centres))
+    r = np.atleast_1d(_floats("radii", radii))
+    length = np.atleast_1d(_floats("lengths", lengths))
+    angle = np.atleast_1d(_floats("angles_deg", angles_deg))
+    k = c.shape[0]
+    if c.ndim != 2 or c.shape[1] != 2 or r.shape != (k,) or length.shape != (k,):
+        raise ValueError(
+            f"centres must be (k, 2) and radii, lengths (k,), got {c.shape}, {r.shape} and "
+            f"{length.shape}"
+        )
+    if angle.shape != (k,):
+        raise ValueError(f"angles_deg must be (k,) = ({k},), got {angle.shape}")
+    if not np.all(np.isfinite(c)):
+        raise ValueError(f"centres must be finite [m], got {c.tolist()}")
+    if np.any(~np.isfinite(r) | (r <= 0)):
+        bad = r[~np.isfinite(r) | (r <= 0)][0]
+        raise ValueError(f"capsule radii must be > 0 and finite [m], got {float(bad)!r}")
+    for lk, ak in zip(length, angle, strict=True):
+        _capsule_numbers(lk, ak)
+    inside = np.zeros(packing.n, dtype=bool)
+    for ck, rk, lk, ak in zip(c, r, length, angle, strict=True):
+        limit = rk * (1.0 - CIRCLE_TOLERANCE)
+        if lk == 0.0:  # a circle: the squared distance of remove_in_circles, bit for bit
+            inside |= np.sum((packing.position - ck) ** 2, axis=1) < limit * limit
+        else:
+            a, b = capsule_axis(ck, lk, ak)
+            inside |= distance_to_segment(packing.position, a, b) < limit
+    kept = np.flatnonzero(~inside)
+    return packing.subset(kept), kept
+
+
+def _capsule_numbers(length, angle_deg) -> None:
+    if not (np.isfinite(length) and length >= 0):
+        raise ValueError(f"capsule length must be a finite number >= 0 [m], got {length!r}")
+    if not (np.isfinite(angle_deg) and -90.0 <= angle_deg <= 90.0):
+        raise ValueError(
+            f"capsule angle must be in [-90, 90] degrees from the vertical, got {angle_deg!r}"
+        )
 
 
 def select_box(positions: np.ndarray, xmin=-np.inf, xmax=np.inf, ymin=-np.inf, ymax=np.inf):
