@@ -66,7 +66,7 @@ def _run(tmp_path, law="linear", gas="false", steps=60):
     return run
 
 
-@pytest.mark.parametrize("name", ["single-hole", "two-holes", "bench-blast"])
+@pytest.mark.parametrize("name", ["single-hole", "two-holes", "bench-blast", "bench-section"])
 def test_examples_parse_and_name_their_holes(name):
     scene = coupling.parse_scene(example_text(name))
     assert scene.blastholes

@@ -480,8 +480,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--size",
         default="coarse",
-        choices=("coarse", "fine"),
-        help="size of the example (fine: disks of half the radius, where the example has it)",
+        choices=("coarse", "medium", "fine"),
+        help="size of the example (medium: the radius / sqrt(2); fine: disks of half the "
+        "radius; where the example has it)",
     )
     p.add_argument("-o", "--output", type=_output_path, help="result file (default SCENE.h5)")
     p.add_argument("--restart", metavar="OUT.h5", type=_input_path, help="continue a run")

@@ -6,6 +6,7 @@ Each example is a TOML scene file (docs/scenes.md) in this folder; its ``[scene]
 
 from __future__ import annotations
 
+import math
 import os
 import tomllib
 
@@ -16,6 +17,7 @@ _FOLDER = os.path.dirname(os.path.abspath(__file__))
 #: Names of the shipped examples, in the order ``plm examples`` lists them.
 EXAMPLES = (
     "bench-blast",
+    "bench-section",
     "block-caving",
     "patch",
     "saturated-column",
@@ -34,18 +36,24 @@ def example_path(name: str, parser=None) -> str:
     return os.path.join(_FOLDER, f"{name}.toml")
 
 
-#: Finer variants (``plm run --example NAME --size fine``): dotted scene keys and their values
-#: (the disks of half the radius over the same domain).
+#: Finer variants (``plm run --example NAME --size fine``): dotted scene keys and their values.
+#: ``fine``: the disks of half the radius over the same domain; ``medium``: the radius divided by
+#: sqrt(2) (twice the disks), the middle of three particle sizes for convergence.
 SIZES = {
     "single-hole": {"fine": {"packing.radius": 0.0025, "packing.nx": 300, "packing.ny": 347}},
     "two-holes": {"fine": {"packing.radius": 0.0025, "packing.nx": 360, "packing.ny": 300}},
     "bench-blast": {"fine": {"packing.radius": 0.0375, "packing.nx": 640, "packing.ny": 462}},
+    "bench-section": {
+        "medium": {"packing.radius": 0.055 / math.sqrt(2.0), "packing.nx": 361, "packing.ny": 298},
+        "fine": {"packing.radius": 0.0275, "packing.nx": 510, "packing.ny": 421},
+    },
 }
 
 
 def example_sizes(name: str) -> tuple:
-    """The sizes of the example ``name``: ``("coarse", ...)``."""
-    return ("coarse", *SIZES.get(name, {}))
+    """The sizes of the example ``name``, coarsest first: ``("coarse", ...)``."""
+    order = ("medium", "fine")
+    return ("coarse", *sorted(SIZES.get(name, {}), key=order.index))
 
 
 def example_text(name: str, size: str = "coarse") -> str:
