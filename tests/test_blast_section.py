@@ -280,3 +280,8 @@ def test_bench_section_walls_span_the_charge_columns_and_feel_the_row_pressure(t
         assert wall[:, 1].max() > top - 0.2
         assert np.all(np.abs(wall[:, 0] - h.hole.centre[0]) < h.hole.radius + 0.2)
         assert h.peak == pytest.approx(1.6e9 * 0.3 / 8.0, rel=1e-12)
+
+
+def test_an_example_without_a_medium_size_names_the_sizes_it_has():
+    with pytest.raises(ValueError, match="has no size 'medium'; it has: coarse, fine"):
+        example_text("bench-blast", "medium")

@@ -267,8 +267,9 @@ class Blasthole:
       (and impulse) per metre of the row as the row of cylinders, ``P 2 r_h`` per hole each
       ``S``;
     - `ExplosionGas` puts the real charge per metre of the row into the slot: area
-      ``pi r_c^2 (L + 2 r_c) / S`` (the column of the slot's full length, ``pi r_c^2`` in
-      cross-section), expanding polytropically in the slot's void.
+      ``pi r_c^2 (L + 2 r_c) / S`` (a column ``L + 2 r_c`` long, ``pi r_c^2`` in
+      cross-section: for a full charge the slot's whole length), expanding polytropically in
+      the slot's void.
 
     The stemming above the charge is rock in both cases: the slot stops below the collar.
     """
@@ -624,6 +625,9 @@ def hole_damage(
     position, bonds_i, bonds_j, broken, centre, hole_radius: float, spacing: float, radii=None
 ) -> HoleDamage:
     """Crushed-zone radius and radial cracks around one hole (see `HoleDamage`).
+
+    The rings are circles around ``centre``: for a circular hole (a slot's damage is read
+    from the figures of its run, not from these rings).
 
     Parameters
     ----------
