@@ -290,3 +290,17 @@ def test_kept_conductances_change_the_pressures_by_the_order_of_the_tolerance():
         assert builds < builds_ref
         assert np.abs(p - p_ref).max() < 0.1 * motion * scale  # 3.5e-5, 2.5e-4 measured
     assert runs[1e-2][1] < runs[1e-3][1]
+
+
+def test_a_non_finite_solid_state_stops_a_coupled_run_with_the_solid_diagnosis():
+    # the solid checks every check_interval steps (counted across its one-step calls); a NaN
+    # that reaches the exchange first is still reported as the solid's divergence
+    model = lattice_model(6, 6)
+    assert model.check_interval > 10
+    sim = Simulation(model, PoreFluid(WATER, PermeabilityLaw(1e-13), pressure=1e5))
+    sim.run(steps=5)
+    model.particles.position[14, 0] = np.nan
+    with pytest.raises(solid.SimulationDiverged, match="non-finite position at step") as err:
+        sim.run(steps=5)
+    assert err.value.quantity == "position"
+    assert sim.step < 10

@@ -501,7 +501,13 @@ class Simulation:
             n = min(end, self._next_stop()) - self.step
             self.model.step(n)
             if self.link is not None:
-                self.link.exchange(self.model, n)
+                try:
+                    self.link.exchange(self.model, n)
+                except (ValueError, fl.FlowStateError):
+                    # the solid checks every check_interval steps: a non-finite or runaway
+                    # solid state reaches the exchange first; name it as the solid would
+                    self.model.check()
+                    raise
                 self._apply_forces()
             self._fire_actions()
             if self._stop:

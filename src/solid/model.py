@@ -12,6 +12,7 @@ import warnings
 from dataclasses import dataclass
 from typing import NamedTuple
 
+import numba
 import numpy as np
 
 from particle_lattice.geometry import Packing, find_bonds, morton_order
@@ -211,7 +212,8 @@ class LatticeModel:
     check_interval : int
         Steps between checks for non-finite or runaway values (>= 1).
     parallel : bool or None
-        Use the threaded passes; ``None`` chooses them from ``PARALLEL_MIN_BONDS`` bonds up.
+        Use the threaded passes; ``None`` chooses them from ``PARALLEL_MIN_BONDS`` bonds up
+        when numba has more than one thread (the results are the same floats either way).
     contact_law : ContactLaw or None
         Law of non-bonded contacts (separated bonds, fragments, loose grains); ``None``: no
         contact detection at all. Fixed at construction.
@@ -284,6 +286,7 @@ class LatticeModel:
         "_energy_floor",
         "_intact_at_check",
         "_time_at_check",
+        "_steps_since_check",
         "_grace_until",
         "_bond_scale",
         "_geometric_strain",
@@ -438,6 +441,7 @@ class LatticeModel:
         self._initial_energy = self._mechanical_energy_now()
         self._intact_at_check = int(np.count_nonzero(self.bonds.state == INTACT))
         self._time_at_check = self.time
+        self._steps_since_check = 0
         self._grace_until = self.time
 
     def __repr__(self) -> str:
@@ -977,17 +981,24 @@ class LatticeModel:
 
     # --- stepping -------------------------------------------------------------------------------
     def step(self, n_steps: int = 1) -> None:
-        """Advance ``n_steps`` leapfrog steps, checking for divergence every ``check_interval``."""
+        """Advance ``n_steps`` leapfrog steps, checking for divergence every ``check_interval``.
+
+        The steps are counted across calls: ``step(1)`` called 200 times checks as often as
+        ``step(200)`` once (a coupled loop advances the solid one step at a time, and a check
+        per step cost it a fifth of the step at 10^4 particles).
+        """
         remaining = _checked_step_count(n_steps)
         while remaining > 0:
-            chunk = min(remaining, self._check_interval)
+            chunk = min(remaining, self._check_interval - self._steps_since_check)
             chunk = min(chunk, self._steps_to_next_wall_event())
             done = self._advance(chunk) if chunk > 0 else 0
             remaining -= done
+            self._steps_since_check += done
             self._apply_wall_events()
             if self._cell is not None:
                 self._wrap_into_cell()
-            self.check()
+            if self._steps_since_check >= self._check_interval:
+                self.check()
 
     def _steps_to_next_wall_event(self) -> int:
         active = self._walls.active
@@ -1157,6 +1168,10 @@ class LatticeModel:
 
     def _use_parallel(self) -> bool:
         if self.parallel is None:
+            # on one numba thread the threaded passes only add their launch cost: about 1 ms
+            # per call at 10^4 particles, paid every step by a coupled loop (same floats)
+            if numba.get_num_threads() == 1:
+                return False
             work = self.bonds.n + self.contacts.n + len(self._walls_list) * self.particles.n
             return work >= _kernels.PARALLEL_MIN_BONDS
         return bool(self.parallel)
@@ -1252,6 +1267,7 @@ class LatticeModel:
         (with ``track_energy``) energy growth above ``ENERGY_GROWTH_FACTOR`` times the energy
         supplied; then lowers the step if the geometric stiffness of stretched bonds needs it.
         """
+        self._steps_since_check = 0
         self._check_state()
         self._check_break_rate()
         self._check_energy_growth()
