@@ -155,6 +155,25 @@ def _paired(fn, ref, min_wall: float, repeats: int = 5) -> tuple[int, float, flo
     return steps, best, other, best_ref
 
 
+def _shear_band(x: np.ndarray) -> None:
+    """Simple shear ``REPAIR_SHEAR`` in the middle ``REPAIR_BAND`` of the height, in place."""
+    y = x[:, 1] - x[:, 1].mean()
+    half = 0.5 * REPAIR_BAND * np.ptp(x[:, 1])
+    x[:, 0] += REPAIR_SHEAR * np.clip(y, -half, half)
+
+
+def _warm_remesh() -> None:
+    """Both remesh kinds once on a small model, untimed.
+
+    Their kernels load from numba's cache on first use in a process (about 0.1 s), so the
+    timed remeshes are the steady cost.
+    """
+    model, sim = build(2_500, "explicit")
+    sim.link._remesh(model)
+    _shear_band(model.particles.position)
+    sim.link._remesh(model, flips=True)
+
+
 def _coupled_record(sim, base: dict, kernel: str, min_wall: float) -> dict:
     """One timed `Simulation.run` record with its breakdown and conductance builds."""
     link = sim.link
@@ -208,6 +227,7 @@ def measure(n: int, scheme: str, threads: int, min_wall: float) -> list[dict]:
         recs.append({**base, "kernel": "solid_via_simulation", "steps": steps, "wall_s": wall,
                      "step_s": wall / steps, "overhead": wall / direct - 1.0,
                      "load_1min": _load_1min(), "other_cpu": other})  # fmt: skip
+        _warm_remesh()
         t = time.perf_counter()
         link._remesh(model)
         t = time.perf_counter() - t
@@ -216,10 +236,7 @@ def measure(n: int, scheme: str, threads: int, min_wall: float) -> list[dict]:
         # the repair by flips after a motion (the last use of this model: it is moved by hand,
         # a shear band: simple shear in the middle REPAIR_BAND of the height, rigid motion
         # outside; the band's sides are no longer Delaunay, about a tenth of the triangles)
-        x = model.particles.position
-        y = x[:, 1] - x[:, 1].mean()
-        half = 0.5 * REPAIR_BAND * np.ptp(x[:, 1])
-        x[:, 0] += REPAIR_SHEAR * np.clip(y, -half, half)
+        _shear_band(model.particles.position)
         remeshes = link.remeshes
         t = time.perf_counter()
         link._remesh(model, flips=True)

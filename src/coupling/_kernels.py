@@ -177,59 +177,13 @@ def pressure_volume_work(p_before, p_after, volume, volume_before):
 
 
 @njit(cache=True)
-def _undrained_triangle_sums(lo, hi, tri, sw, x, s_t):
-    """``s_t[T] = sum_{v in T} sw_v x_v`` for triangles ``lo:hi``."""
-    for t in range(lo, hi):
-        i0, i1, i2 = tri[t, 0], tri[t, 1], tri[t, 2]
-        s_t[t] = sw[i0] * x[i0] + sw[i1] * x[i1] + sw[i2] * x[i2]
-
-
-@njit(cache=True)
-def _undrained_node_gradients(lo, hi, indptr, indices, slots, gs, s_t, y):
-    """``y[a] = sum_{T ni a} gs[T, slot(a), :] s_t[T]`` for nodes ``lo:hi`` (gathered)."""
-    for a in range(lo, hi):
-        y0 = 0.0
-        y1 = 0.0
-        for q in range(indptr[a], indptr[a + 1]):
-            t = indices[q]
-            k = slots[q]
-            y0 += gs[t, k, 0] * s_t[t]
-            y1 += gs[t, k, 1] * s_t[t]
-        y[a, 0] = y0
-        y[a, 1] = y1
-
-
-@njit(cache=True)
-def _undrained_triangle_rates(lo, hi, tri, gs, y, q_t):
-    """``q_t[T] = sum_{v in T} gs[T, v, :] . y[v]`` for triangles ``lo:hi``."""
-    for t in range(lo, hi):
-        q = 0.0
-        for v in range(3):
-            node = tri[t, v]
-            q += gs[t, v, 0] * y[node, 0] + gs[t, v, 1] * y[node, 1]
-        q_t[t] = q
-
-
-@njit(cache=True)
-def _undrained_node_sums(lo, hi, indptr, indices, sw, q_t, out):
-    """``out[a] = sw_a sum_{T ni a} q_t[T]`` for nodes ``lo:hi`` (gathered)."""
-    for a in range(lo, hi):
-        s = 0.0
-        for q in range(indptr[a], indptr[a + 1]):
-            s += q_t[indices[q]]
-        out[a] = sw[a] * s
-
-
-@njit(cache=True)
-def undrained_matvec_serial(tri, gs, sw, indptr, indices, slots, x, s_t, y, q_t, out):
+def undrained_matvec(tri, gs, sw, x, y, out):
     """``out = S G M^-1/2 (G M^-1/2)^T S x`` with ``S = diag(sw)``, matrix-free [1/s^2].
 
     ``gs[T, v, d] = (t / 3) dA_T/dx_vd / sqrt(m_v)`` (n_triangles, 3, 2), so the cell-volume
     gradient is ``G[a, (v, d)] = sum_{T ni a, v} gs[T, v, d]``. Two scatters over the
-    triangles: ``y = G^T (S x)``, then ``out = S G y``. ``y`` (n_nodes, 2) is scratch; ``s_t``,
-    ``q_t`` and the CSR are unused (the signature of `undrained_matvec_parallel`, which gathers
-    per node in the CSR's ascending triangle order: the same sums in the same order, so the
-    same floats).
+    triangles: ``y = G^T (S x)``, then ``out = S G y``; ``y`` (n_nodes, 2) is scratch. Serial:
+    a gather per node on the numba threads took 4x the serial time at 10^5 nodes.
     """
     y[:] = 0.0
     for t in range(tri.shape[0]):
@@ -250,28 +204,6 @@ def undrained_matvec_serial(tri, gs, sw, indptr, indices, slots, x, s_t, y, q_t,
         out[tri[t, 2]] += q
     for a in range(out.shape[0]):
         out[a] *= sw[a]
-
-
-@njit(cache=True, parallel=True)
-def undrained_matvec_parallel(tri, gs, sw, indptr, indices, slots, x, s_t, y, q_t, out):
-    """`undrained_matvec_serial` gathered per node, over blocks of rows on the numba threads.
-
-    Four passes, each writing its own rows: ``s_t = S x`` summed per triangle, ``y = G^T s``
-    gathered per node, ``q_t`` per triangle, ``out = S G y`` gathered per node (``s_t``,
-    ``q_t``: (n_triangles,) scratch).
-    """
-    nt, n = tri.shape[0], out.shape[0]
-    bt = (nt + _BLOCK - 1) // _BLOCK
-    bn = (n + _BLOCK - 1) // _BLOCK
-    for b in prange(bt):
-        _undrained_triangle_sums(b * _BLOCK, min(nt, (b + 1) * _BLOCK), tri, sw, x, s_t)
-    for b in prange(bn):
-        lo, hi = b * _BLOCK, min(n, (b + 1) * _BLOCK)
-        _undrained_node_gradients(lo, hi, indptr, indices, slots, gs, s_t, y)
-    for b in prange(bt):
-        _undrained_triangle_rates(b * _BLOCK, min(nt, (b + 1) * _BLOCK), tri, gs, y, q_t)
-    for b in prange(bn):
-        _undrained_node_sums(b * _BLOCK, min(n, (b + 1) * _BLOCK), indptr, indices, sw, q_t, out)
 
 
 @njit(cache=True)

@@ -491,7 +491,7 @@ def undrained_eigenpair(
 
     The nonzero spectrum is that of the node-space matrix ``S G M^-1 G^T S`` (``S`` =
     ``diag(sqrt(B / V))``), half the size, applied matrix-free (two passes over the triangles
-    per product, `coupling._kernels.undrained_matvec_serial`).
+    per product, `coupling._kernels.undrained_matvec`).
 
     ``start`` (shape ``(n_nodes,)``, optional) starts the Lanczos iteration, e.g. from the
     vector of the previous call on a remeshed or moved mesh: it changes the iteration count
@@ -516,14 +516,11 @@ def undrained_eigenpair(
     tri = mesh.triangles
     gs = np.empty((mesh.n_triangles, 3, 2))
     _kernels.scaled_area_gradients(mesh.points, tri, float(thickness) / 3.0 / np.sqrt(m), gs)
-    csr = (mesh.node_triangle_indptr, mesh.node_triangle_indices, mesh.node_triangle_slots)
-    s_t, q_t, y = np.empty(mesh.n_triangles), np.empty(mesh.n_triangles), np.empty((n, 2))
-    parallel = n >= _kernels.PARALLEL_MIN_NODES and numba.get_num_threads() > 1
-    matvec = _kernels.undrained_matvec_parallel if parallel else _kernels.undrained_matvec_serial
+    y = np.empty((n, 2))
 
     def apply(x):
         out = np.empty(n)
-        matvec(tri, gs, sw, *csr, np.ascontiguousarray(x, dtype=np.float64), s_t, y, q_t, out)
+        _kernels.undrained_matvec(tri, gs, sw, np.ascontiguousarray(x, dtype=np.float64), y, out)
         return out
 
     v0 = None
