@@ -39,17 +39,31 @@ def remove_in_circles(packing: Packing, centres, radii) -> tuple[Packing, np.nda
     r = np.atleast_1d(_floats("radii", radii))
     if c.ndim != 2 or c.shape[1] != 2 or r.shape != (c.shape[0],):
         raise ValueError(f"centres must be (k, 2) and radii (k,), got {c.shape} and {r.shape}")
+    _check_centres_radii(c, r, "circle")
+    zeros = np.zeros(c.shape[0])
+    kept = np.flatnonzero(~_inside_capsules(packing.position, c, r, zeros, zeros))
+    return packing.subset(kept), kept
+
+
+def _check_centres_radii(c: np.ndarray, r: np.ndarray, what: str) -> None:
     if not np.all(np.isfinite(c)):
         raise ValueError(f"centres must be finite [m], got {c.tolist()}")
     if np.any(~np.isfinite(r) | (r <= 0)):
         bad = r[~np.isfinite(r) | (r <= 0)][0]
-        raise ValueError(f"circle radii must be > 0 and finite [m], got {float(bad)!r}")
-    inside = np.zeros(packing.n, dtype=bool)
-    for ck, rk in zip(c, r, strict=True):
+        raise ValueError(f"{what} radii must be > 0 and finite [m], got {float(bad)!r}")
+
+
+def _inside_capsules(position, c, r, length, angle) -> np.ndarray:
+    """Whether each point is strictly inside any capsule (``d < r (1 - CIRCLE_TOLERANCE)``)."""
+    inside = np.zeros(position.shape[0], dtype=bool)
+    for ck, rk, lk, ak in zip(c, r, length, angle, strict=True):
         limit = rk * (1.0 - CIRCLE_TOLERANCE)
-        inside |= np.sum((packing.position - ck) ** 2, axis=1) < limit * limit
-    kept = np.flatnonzero(~inside)
-    return packing.subset(kept), kept
+        if lk == 0.0:  # a circle: the squared distance, as remove_in_circles always did
+            inside |= np.sum((position - ck) ** 2, axis=1) < limit * limit
+        else:
+            a, b = capsule_axis(ck, lk, ak)
+            inside |= distance_to_segment(position, a, b) < limit
+    return inside
 
 
 def capsule_axis(centre, length: float, angle_deg: float) -> tuple[np.ndarray, np.ndarray]:
@@ -126,22 +140,10 @@ def remove_in_capsules(
         )
     if angle.shape != (k,):
         raise ValueError(f"angles_deg must be (k,) = ({k},), got {angle.shape}")
-    if not np.all(np.isfinite(c)):
-        raise ValueError(f"centres must be finite [m], got {c.tolist()}")
-    if np.any(~np.isfinite(r) | (r <= 0)):
-        bad = r[~np.isfinite(r) | (r <= 0)][0]
-        raise ValueError(f"capsule radii must be > 0 and finite [m], got {float(bad)!r}")
+    _check_centres_radii(c, r, "capsule")
     for lk, ak in zip(length, angle, strict=True):
         _capsule_numbers(lk, ak)
-    inside = np.zeros(packing.n, dtype=bool)
-    for ck, rk, lk, ak in zip(c, r, length, angle, strict=True):
-        limit = rk * (1.0 - CIRCLE_TOLERANCE)
-        if lk == 0.0:  # a circle: the squared distance of remove_in_circles, bit for bit
-            inside |= np.sum((packing.position - ck) ** 2, axis=1) < limit * limit
-        else:
-            a, b = capsule_axis(ck, lk, ak)
-            inside |= distance_to_segment(packing.position, a, b) < limit
-    kept = np.flatnonzero(~inside)
+    kept = np.flatnonzero(~_inside_capsules(packing.position, c, r, length, angle))
     return packing.subset(kept), kept
 
 
