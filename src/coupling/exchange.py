@@ -324,12 +324,8 @@ def area_gradients(mesh: TriangleMesh) -> np.ndarray:
     For a counter-clockwise triangle ``(i, j, k)``: ``dA/dx_i = ((y_j - y_k), (x_k - x_j)) / 2``,
     half the inward normal times the length of the opposite side.
     """
-    pts, tri = mesh.points, mesh.triangles
-    nxt = pts[tri[:, [1, 2, 0]]]
-    prv = pts[tri[:, [2, 0, 1]]]
-    g = np.empty((tri.shape[0], 3, 2))
-    g[..., 0] = 0.5 * (nxt[..., 1] - prv[..., 1])
-    g[..., 1] = 0.5 * (prv[..., 0] - nxt[..., 0])
+    g = np.empty((mesh.n_triangles, 3, 2))
+    _kernels.scaled_area_gradients(mesh.points, mesh.triangles, np.ones(mesh.n_nodes), g)
     return g
 
 
