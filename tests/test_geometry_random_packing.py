@@ -28,12 +28,19 @@ def max_relative_overlap(packing):
 
 
 def interior_coordination(packing, width, height, radius_max):
-    """Mean number of bonds (at the recommended gap) of disks >= 2 radius_max from the edges."""
+    """Mean number of bonds (at the recommended gap) of disks >= 2 radius_max from the edges.
+
+    Rattlers (fewer than 3 contacts: a disk that no force network holds in 2D, free in its
+    cage) are left out, as the jamming literature counts coordination: a small monodisperse
+    box (seed 10226, 60 disks) had 2 of 27 interior disks with no contact at all, which took
+    the mean to 3.33 while the jammed network's was 3.74.
+    """
     bonds = find_bonds(packing, RECOMMENDED_BOND_GAP)
     degree = np.bincount(bonds.ravel(), minlength=packing.n)
     x = packing.position
     m = 2.0 * radius_max
     interior = (x[:, 0] >= m) & (x[:, 0] <= width - m) & (x[:, 1] >= m) & (x[:, 1] <= height - m)
+    interior &= degree >= 3
     return float(degree[interior].mean()), int(interior.sum())
 
 
