@@ -43,7 +43,7 @@ of each of four radial cracks opens to 1e-9 m^2 (a broken bond), the nodes move 
 spacings and the pore volume follows, then one backward-Euler step. Two rows per size:
 ``solve = "fresh"`` (``Theta(max_reuse_iterations=0)``: a factorisation at every Newton
 iteration, the scheme before the reuse) and ``solve = "reuse"`` (the default: the kept
-factorisation preconditions GMRES), with ``factorizations``, ``newton`` and ``krylov``
+factorisation preconditions conjugate gradients), with ``factorizations``, ``newton`` and ``krylov``
 (solver iterations) per step. Newton iterations of attempts that failed and were split are
 counted in ``factorizations`` and ``krylov`` but not in ``newton`` (`StepReport`).
 

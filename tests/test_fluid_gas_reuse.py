@@ -1,4 +1,4 @@
-"""Implicit gas: the kept factorisation preconditions GMRES for each Newton system."""
+"""Implicit gas: the kept factorisation preconditions conjugate gradients for each Newton system."""
 
 import numpy as np
 import pytest
@@ -106,7 +106,7 @@ def test_bound_of_one_iteration_refactorises_more():
 def test_gas_krylov_solve_meets_the_forcing_with_the_old_factors():
     """A Newton system with factors of a Jacobian at another pressure.
 
-    GMRES meets its residual target and computes no new factorisation.
+    Conjugate gradients meet the residual target and compute no new factorisation.
     """
     flow = _hole_flow(20)
     flow.advance(1e-6)  # factorises the Jacobian at the first Newton iterate
@@ -114,16 +114,17 @@ def test_gas_krylov_solve_meets_the_forcing_with_the_old_factors():
     f0, it0 = solver.factorizations, solver.iterations
     rng = np.random.default_rng(2)
     p = state.pressure * (1 + 0.01 * rng.uniform(-1, 1, state.pressure.shape))
-    r = GAS.relative_density(p)
-    data = solver.gas_jacobian_data(state, 1.0, 1e-6, p, r, r / (GAS.gamma * p))
-    rhs = rng.standard_normal(state.free.size)
-    x = solver.solve_gas(state, 1e-6, 1.0, data, rhs, 20, NEWTON_FORCING)
-    a = solver._csr(solver.pattern(state), data)
+    block = solver.gas_block(state, np.zeros(state.pressure.size))
+    rows = block.rows
+    data = block.matrix_data(1e-6, state.volume[rows] / (GAS.gamma * p[rows]))
+    rhs = rng.standard_normal(rows.size)
+    x = solver.solve_gas(block, 1e-6, 1.0, data, rhs, 20, NEWTON_FORCING)
+    a = block.matrix(data)
     assert np.linalg.norm(a @ x - rhs) <= NEWTON_FORCING * np.linalg.norm(rhs)
     assert solver.factorizations == f0
     assert 0 < solver.iterations - it0 <= 20
     # a new step h has no factors of its own: a fresh factorisation, solved directly
-    x = solver.solve_gas(state, 2e-6, 1.0, data, rhs, 20, NEWTON_FORCING)
+    x = solver.solve_gas(block, 2e-6, 1.0, data, rhs, 20, NEWTON_FORCING)
     assert solver.factorizations == f0 + 1
 
 

@@ -396,27 +396,118 @@ def liquid_content(p, vol, free, pref, bulk):
     return base + c_base, excess + c_excess
 
 
-@njit(cache=True, parallel=True)
-def gas_jacobian(indptr, nbr, cond, diag_pos, p, r, dr, out):
-    """Jacobian of the gas mass outflow ``F`` into CSR data ``out`` (pattern = operator + diagonal).
+@njit(cache=True)
+def gas_block(indptr, nbr, cond, state, source):
+    """The unknowns of a gas Newton step: free nodes with a conducting side or a source.
 
-    ``diag_pos[a]`` is the position of ``(a, a)`` in the matrix's CSR data, whose off-diagonal
-    entries of row ``a`` follow the operator CSR order with the diagonal inserted in sorted
-    position. ``dF_a/dp_a = sum_b C r_a``, ``dF_a/dp_b = -C r_b`` (the Kirchhoff flux:
-    ``dPhi/dp = r``). ``p`` and ``dr`` are not needed and kept for the call's shape.
+    A side conducts when ``C != 0`` (the P1 weight of a side opposite an obtuse angle is
+    negative). A free node whose sides all have ``C = 0`` and whose prescribed inflow
+    ``source`` is zero keeps its pressure over a substep exactly (nothing flows in or out),
+    and no other node's equation depends on it; the Newton system is the block of the
+    remaining free nodes ("rows"). Returns ``(nodes, n_rows, ent_ptr, ent, ent_node,
+    m_indptr, m_indices, m_pos, m_diag)``:
+
+    - ``nodes[:n_rows]`` the block's rows (ascending), then the prescribed nodes they touch
+      through a conducting side; ``ent_ptr, ent`` the operator entries of row ``k`` with
+      ``C != 0`` (``ent[ent_ptr[k]:ent_ptr[k + 1]]``) and ``ent_node`` the neighbour's
+      position in ``nodes``;
+    - the block matrix's CSR pattern ``m_indptr, m_indices`` (local column numbers): per row
+      the diagonal, then one column per conducting free neighbour, in operator order;
+      ``m_pos[i]`` the data position of ``ent[i]`` (-1 for a prescribed neighbour, whose
+      pressure is known) and ``m_diag[k]`` that of row ``k``'s diagonal.
     """
     n = indptr.shape[0] - 1
-    for a in prange(n):
-        row0 = indptr[a] + a  # matrix row start: a diagonals precede in earlier rows
-        dsum = 0.0
+    local = np.full(n, -1, dtype=np.int64)
+    n_rows = 0
+    n_ent = 0
+    for a in range(n):
+        if state[a] != 1:
+            continue
+        c = 0
         for e in range(indptr[a], indptr[a + 1]):
-            b = nbr[e]
-            c = cond[e]
-            dsum += c * r[a]
-            k = e - indptr[a]
-            pos = row0 + k if row0 + k < diag_pos[a] else row0 + k + 1
-            out[pos] = -c * r[b]
-        out[diag_pos[a]] = dsum
+            if cond[e] != 0.0:
+                c += 1
+        if c > 0 or source[a] != 0.0:
+            local[a] = n_rows
+            n_rows += 1
+            n_ent += c
+    nodes = np.empty(n_rows + n_ent, dtype=np.int64)
+    ent_ptr = np.empty(n_rows + 1, dtype=np.int64)
+    ent = np.empty(n_ent, dtype=np.int64)
+    ent_node = np.empty(n_ent, dtype=np.int64)
+    m_pos = np.empty(n_ent, dtype=np.int64)
+    m_diag = np.empty(n_rows, dtype=np.int64)
+    m_indptr = np.empty(n_rows + 1, dtype=np.int64)
+    m_indices = np.empty(n_rows + n_ent, dtype=np.int64)
+    k = 0
+    i = 0
+    m = 0
+    n_nodes = n_rows
+    ent_ptr[0] = 0
+    m_indptr[0] = 0
+    for a in range(n):
+        if local[a] < 0 or state[a] != 1:
+            continue
+        nodes[k] = a
+        m_diag[k] = m
+        m_indices[m] = k
+        m += 1
+        for e in range(indptr[a], indptr[a + 1]):
+            if cond[e] != 0.0:
+                ent[i] = e
+                b = nbr[e]
+                if state[b] == 1:
+                    m_pos[i] = m
+                    m_indices[m] = local[b]
+                    m += 1
+                else:
+                    m_pos[i] = -1
+                    if local[b] < 0:  # a prescribed node, first met
+                        local[b] = n_nodes
+                        nodes[n_nodes] = b
+                        n_nodes += 1
+                ent_node[i] = local[b]
+                i += 1
+        k += 1
+        ent_ptr[k] = i
+        m_indptr[k] = m
+    return (nodes[:n_nodes], n_rows, ent_ptr, ent, ent_node, m_indptr, m_indices[:m], m_pos,
+            m_diag)  # fmt: skip
+
+
+@njit(cache=True, parallel=True)
+def gas_block_outflow(n_rows, ent_ptr, ent, ent_node, cond, phi, out):
+    """``out[k] = F_a = sum_b C_ab (Phi_a - Phi_b)`` of each block row (see `gas_block`).
+
+    ``phi`` the Kirchhoff potential of the block's ``nodes``; the same sum as `mass_outflow`
+    over the conducting sides only (the others add zero).
+    """
+    for k in prange(n_rows):
+        phia = phi[k]
+        s = 0.0
+        for i in range(ent_ptr[k], ent_ptr[k + 1]):
+            s += cond[ent[i]] * (phia - phi[ent_node[i]])
+        out[k] = s
+
+
+@njit(cache=True, parallel=True)
+def gas_block_matrix(rows, ent_ptr, ent, cond, m_pos, m_diag, scale, diagonal, data):
+    """Data of the block matrix ``diag(diagonal) + scale L`` (see `gas_block`).
+
+    ``L`` is the conducting sides' Laplacian: ``L_aa = sum_b C_ab`` (prescribed neighbours
+    included), ``L_ab = -C_ab``. The gas Newton matrix is ``J = (diag(V r'/r) + theta h L) R``
+    with ``R = diag(r)`` (the Kirchhoff flux: ``dF_a/dp_a = sum_b C r_a``,
+    ``dF_a/dp_b = -C r_b``), so with ``diagonal = V r'/r`` and ``scale = theta h`` this is
+    the symmetric factor of ``J``.
+    """
+    for k in prange(rows.shape[0]):
+        dsum = 0.0
+        for i in range(ent_ptr[k], ent_ptr[k + 1]):
+            c = cond[ent[i]]
+            dsum += c
+            if m_pos[i] >= 0:
+                data[m_pos[i]] = -scale * c
+        data[m_diag[k]] = scale * dsum + diagonal[k]
 
 
 @njit(cache=True, parallel=True)
@@ -513,8 +604,13 @@ def _triangle_conductances(t, pts, tri, area, mobility):
     """``w_k K_k`` of the three local sides of triangle ``t`` [m^2/(Pa s)] (see `conductances`).
 
     ``w_k`` as in `stiffness_weights` (the same arithmetic); a side with ``w_k < 0`` (opposite
-    an obtuse angle) uses the triangle's smallest mobility.
+    an obtuse angle) uses the triangle's smallest mobility. A triangle of zero mobility (intact
+    rock around a blast's cracks: most of the mesh) conducts nothing, and its geometry is not
+    formed.
     """
+    k0, k1, k2 = mobility[t, 0], mobility[t, 1], mobility[t, 2]
+    if k0 == 0.0 and k1 == 0.0 and k2 == 0.0:
+        return 0.0, 0.0, 0.0
     v0, v1, v2 = tri[t, 0], tri[t, 1], tri[t, 2]
     n0x, n0y = pts[v2, 1] - pts[v1, 1], -(pts[v2, 0] - pts[v1, 0])
     n1x, n1y = pts[v0, 1] - pts[v2, 1], -(pts[v0, 0] - pts[v2, 0])
@@ -523,7 +619,6 @@ def _triangle_conductances(t, pts, tri, area, mobility):
     w0 = -(n1x * n2x + n1y * n2y) / four_area
     w1 = -(n2x * n0x + n2y * n0y) / four_area
     w2 = -(n0x * n1x + n0y * n1y) / four_area
-    k0, k1, k2 = mobility[t, 0], mobility[t, 1], mobility[t, 2]
     if w0 < 0.0 or w1 < 0.0 or w2 < 0.0:
         kmin = min(k0, min(k1, k2))
         if w0 < 0.0:

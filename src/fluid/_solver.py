@@ -1,9 +1,10 @@
 """Sparse linear algebra of the implicit schemes and its caches (private).
 
 `Solver` owns what can be reused between steps of a `FlowState`: the sparsity pattern of the
-free-free block (kept while the triangles and node roles are unchanged), the SuperLU
-factorisation of the liquid's implicit matrix ``S/h + theta K_ff`` or of the gas's Newton
-matrix with its reuse, and the Lanczos estimate of the explicit stable step. Caches key on
+free-free block (kept while the triangles and node roles are unchanged), the factorisation of
+the liquid's implicit matrix ``S/h + theta K_ff`` (SuperLU) or of the gas's Newton matrix
+(envelope Cholesky or SuperLU) with its reuse, and the Lanczos estimate of the explicit
+stable step. Caches key on
 ``FlowState.versions``.
 
 Reuse of the factorisation (liquid). A factorisation belongs to one step ``h``, one ``theta``
@@ -19,19 +20,21 @@ converge within the bound (`Theta.max_reuse_iterations`), or the previous one ne
 half of it and the matrix has changed again, the matrix is refactorised. A bound of 0
 refactorises every changed matrix (the path before the reuse, kept for comparisons).
 
-Reuse of the factorisation (gas). The Newton matrix ``J = V r'(p) + theta h dF/dp`` changes
-at every Newton iteration (it depends on the iterate) and is not symmetric (the Kirchhoff
-side flow gives ``dF_a/dp_b = -C_ab r_b != dF_b/dp_a = -C_ab r_a``). A factorisation of an
-earlier ``J`` (same ``h``, ``theta`` and pattern: of an earlier iteration, substep or step,
-before the coupling's changes of pore volume, geometry and permeability) preconditions GMRES (right
-preconditioning, so the residual it minimises is the true one; no restart) on the current
-``J``; a solve stops when ``||rhs - J x||_2 <= forcing ||rhs||_2`` (`schemes.NEWTON_FORCING`:
-inexact Newton, whose own stopping test is unchanged). The policy is the liquid's: a new
-``h``, ``theta`` or pattern, a bound of 0, a previous reuse that needed more than half the
-bound, or a solve that does not converge within it, refactorises the current ``J`` and solves
-directly. A rank-``k`` change of ``J`` (``k`` sides' permeability) converges in at most
-``k + 1`` iterations in exact arithmetic; a smooth change of ``V r'`` and of the pressures in a
-few. Counters: ``factorizations`` and ``iterations`` (refinement, conjugate-gradient and GMRES
+Reuse of the factorisation (gas). The unknowns are the free nodes the gas can reach
+(`GasBlock`: a conducting side or an inflow; every other free node keeps its pressure exactly).
+The Newton matrix ``J = V r'(p) + theta h dF/dp`` is not symmetric (the Kirchhoff side flow
+gives ``dF_a/dp_b = -C_ab r_b``), but ``J = A R`` with ``R = diag(r)`` and the symmetric
+positive definite ``A = diag(V r'/r) + theta h L`` (``L`` the conducting sides' Laplacian),
+whose off-diagonal part does not depend on the iterate. A factorisation of an earlier ``A``
+(same ``h``, ``theta``, topology and block nodes: of an earlier iteration, substep or step,
+before the coupling's changes of pore volume, geometry and permeability) preconditions
+conjugate gradients on the current ``A``; a solve stops when ``||rhs - A y||_2 <= forcing
+||rhs||_2`` (`schemes.NEWTON_FORCING`: inexact Newton, whose own stopping test is unchanged).
+The policy is the liquid's: a new ``h``, ``theta``, topology or block, a bound of 0, a previous
+reuse that needed more than half the bound, or a solve that does not converge within it,
+refactorises the current ``A`` and solves directly. The factorisation is an envelope Cholesky
+(`fluid._envelope`) when the block is chains and small patches (cracks and joints), SuperLU
+otherwise. Counters: ``factorizations`` and ``iterations`` (refinement and conjugate-gradient
 iterations; each costs about one triangular solve).
 """
 
@@ -44,10 +47,78 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
 from . import _kernels
+from ._envelope import EnvelopeCholesky, envelope_cost
 from .state import FREE, FlowState
+
+#: Largest envelope Cholesky, in multiply-adds per matrix entry (`Solver._factorize_symmetric`).
+ENVELOPE_FLOPS_PER_ENTRY = 64.0
 
 #: Conjugate-gradient target: residual below this fraction of ``max |rhs|`` (as the refinement).
 RESIDUAL_TARGET = 1e-13
+
+
+class GasBlock:
+    """The unknowns of one gas Newton step and the pattern of its matrix.
+
+    The free nodes with a conducting side (``C != 0``) or a prescribed inflow, ascending
+    (``rows``); every other free node keeps its pressure over the substep exactly, and no
+    row's equation depends on it (`_kernels.gas_block`). In a blast the sides of intact rock
+    do not conduct, and the block is the holes' walls, the cracks and the joints: a small part
+    of the mesh, and its factorisation and Krylov vectors are that small. ``topology`` is the
+    mesh topology version the block was built on.
+    """
+
+    def __init__(self, state, nodes, n_rows, ent_ptr, ent, ent_node, m_indptr, m_indices, m_pos,
+                 m_diag):  # fmt: skip
+        op = state.operator
+        self.nodes, self.rows = nodes, nodes[:n_rows]
+        self.ent_ptr, self.ent, self.ent_node = ent_ptr, ent, ent_node
+        self.m_indptr, self.m_indices, self.m_pos, self.m_diag = m_indptr, m_indices, m_pos, m_diag
+        self.topology = state.versions["topology"]
+        self._cond, self._fluid = op.conductance, state.fluid
+        self.order = None  # the factorisation's ordering, once chosen (`Solver.solve_gas`)
+        self._matrix = None
+
+    @property
+    def size(self) -> int:
+        return int(self.rows.size)
+
+    def outflow(self, p: np.ndarray):
+        """``(F, r)`` of each row at pressures ``p`` (every node's; the block's nodes are read).
+
+        ``F`` the net mass outflow [m^3/s at reference density], ``r`` the relative density.
+        """
+        pn = p[self.nodes]
+        gamma = self._fluid.gamma
+        r = self._fluid.relative_density(pn)
+        phi = gamma / (gamma + 1.0) * pn * r  # the Kirchhoff potential (`_kernels.potential`)
+        n = self.rows.size
+        out = np.empty(n)
+        with _kernels.serial_below(n):
+            _kernels.gas_block_outflow(n, self.ent_ptr, self.ent, self.ent_node, self._cond,
+                                       phi, out)  # fmt: skip
+        return out, r[:n]
+
+    def matrix_data(self, scale: float, diagonal: np.ndarray) -> np.ndarray:
+        """Data of ``diag(diagonal) + scale L`` in the block pattern (see `_kernels`)."""
+        data = np.empty(self.m_indices.size)
+        with _kernels.serial_below(self.rows.size):
+            _kernels.gas_block_matrix(self.rows, self.ent_ptr, self.ent, self._cond, self.m_pos,
+                                      self.m_diag, scale, diagonal, data)  # fmt: skip
+        return data
+
+    def matrix(self, data: np.ndarray) -> sp.csr_matrix:
+        """The block's matrix with ``data``.
+
+        One CSR object per block, whose data each call replaces (building a scipy matrix
+        costs more than an envelope solve).
+        """
+        if self._matrix is None:
+            n = self.rows.size
+            self._matrix = sp.csr_matrix((data, self.m_indices, self.m_indptr), shape=(n, n))
+        else:
+            self._matrix.data = data
+        return self._matrix
 
 
 class Solver:
@@ -63,6 +134,7 @@ class Solver:
         self._lu_versions = None
         self._lu_matrix = None
         self._lu_floor = 0.0
+        self._lu_rows = None
         self._last_reuse = 0
         self._last_matrix = None
         self._spectral_key = None
@@ -134,6 +206,10 @@ class Solver:
         """SuperLU factorisation of the free-free matrix with ``data`` (counted)."""
         a = self._csr(self.pattern(state), data)
         self._last_matrix = a
+        return self._factorize_matrix(a)
+
+    def _factorize_matrix(self, a: sp.csr_matrix):
+        """SuperLU factorisation of ``a`` (counted)."""
         self.factorizations += 1
         factor = a.tocsc()
         # sides that do not conduct (intact rock of zero permeability around a blast's
@@ -191,17 +267,23 @@ class Solver:
             x = x + self._lu.solve(residual)
         return x, norm
 
-    def _pcg(self, a, rhs, max_iterations):
+    def _pcg(self, a, rhs, max_iterations, converged=None):
         """Conjugate gradients on ``a`` preconditioned with the kept factorisation.
 
         Converged when the true residual is below `RESIDUAL_TARGET` of ``max |rhs|`` or below
-        four times the floor the last factorisation reached on its own matrix.
+        four times the floor the last factorisation reached on its own matrix; or, when given,
+        when ``converged(true residual)`` holds.
         """
-        scale = np.max(np.abs(rhs)) if rhs.size else 0.0
-        target = max(RESIDUAL_TARGET, 4.0 * self._lu_floor) * scale
+        if converged is None:
+            scale = np.max(np.abs(rhs)) if rhs.size else 0.0
+            target = max(RESIDUAL_TARGET, 4.0 * self._lu_floor) * scale
+
+            def converged(residual):
+                return np.max(np.abs(residual), initial=0.0) <= target
+
         x = self._lu.solve(rhs)
         r = rhs - a @ x
-        if np.max(np.abs(r), initial=0.0) <= target:
+        if converged(r):
             return x, True
         z = self._lu.solve(r)
         d = z.copy()
@@ -216,7 +298,7 @@ class Solver:
             x = x + alpha * d
             r = r - alpha * q
             true_r = rhs - a @ x
-            if np.max(np.abs(true_r)) <= target:
+            if converged(true_r):
                 return x, True
             z = self._lu.solve(r)
             rz_new = float(r @ z)
@@ -225,91 +307,72 @@ class Solver:
         return x, False
 
     # ----------------------------------------------------------------- gas
-    def gas_jacobian_data(self, state, theta, h, p, r, dr) -> np.ndarray:
-        """Data of the gas Newton matrix ``V r' + theta h dF/dp`` on the free-free block."""
-        pat = self.pattern(state)
+    def gas_block(self, state: FlowState, source: np.ndarray) -> GasBlock:
+        """The unknowns and matrix pattern of a gas Newton step (`GasBlock`)."""
         op = state.operator
-        full = np.empty(pat["nnz"])
-        _kernels.gas_jacobian(
-            op.indptr, op.neighbours, op.conductance, pat["diag_pos"], p, r, dr, full
-        )
-        data = theta * h * full[pat["keep"]]
-        f = state.free
-        data[pat["ff_diag"]] += state.volume[f] * dr[f]
-        return data
+        parts = _kernels.gas_block(op.indptr, op.neighbours, op.conductance, state.roles, source)
+        return GasBlock(state, *parts)
 
-    def solve_gas(self, state, h, theta, data, rhs, max_reuse_iterations, forcing):
-        """Solve the gas Newton system ``J x = rhs`` (``J`` the free-free block with ``data``).
+    def solve_gas(self, block: GasBlock, h, theta, data, rhs, max_reuse_iterations, forcing):
+        """Solve ``A y = rhs`` for the gas Newton step (``A`` the block matrix with ``data``).
 
-        A kept factorisation of an earlier Jacobian (same ``h``, ``theta`` and pattern)
-        preconditions GMRES, which stops when ``||rhs - J x||_2 <= forcing ||rhs||_2``; a
-        fresh factorisation solves directly. Refactorises (the policy of `solve_liquid`) when
-        there is no kept factorisation for this key, when ``max_reuse_iterations`` is 0, when
-        the previous reuse needed more than half the bound, or when GMRES does not converge
-        within it.
+        ``A = diag(V r'/r) + theta h L`` is the symmetric factor of the Newton matrix
+        ``J = A R`` (`_kernels.gas_block_matrix`; the Newton update is ``y / r``). A kept
+        factorisation of an earlier ``A`` (same ``h``, ``theta``, mesh topology and block
+        rows) preconditions conjugate gradients, which stop when ``||rhs - A y||_2 <= forcing
+        ||rhs||_2``; a fresh factorisation solves directly. Refactorises (the policy of
+        `solve_liquid`) when there is no kept factorisation for this key, when the bound is 0,
+        when the previous reuse needed more than half the bound, or when the iteration does not
+        converge within it. The bound is ``max_reuse_iterations``, and for an envelope factor
+        no more iterations than cost as much as the factorisation
+        (`EnvelopeCholesky.affordable_iterations`): a factor of chains costs a few solves.
         """
-        key = ("gas", h, theta, state.versions["topology"])
-        pat = self.pattern(state)  # may drop a factorisation of an old pattern
+        key = ("gas", h, theta, block.topology)
+        a = block.matrix(data)
+        bound = max_reuse_iterations
+        if isinstance(self._lu, EnvelopeCholesky):
+            bound = min(bound, self._lu.affordable_iterations(a.nnz))
         fresh = (
             self._lu is None
             or self._lu_key != key
-            or max_reuse_iterations == 0
-            or 2 * self._last_reuse > max_reuse_iterations
+            or not np.array_equal(self._lu_rows, block.rows)
+            or bound == 0
+            or 2 * self._last_reuse > bound
         )
-        a = self._csr(pat, data)
         if not fresh:
             it0 = self.iterations
-            x, ok = self._gmres(a, rhs, forcing, max_reuse_iterations)
+            target = forcing * float(np.linalg.norm(rhs))
+            x, ok = self._pcg(a, rhs, bound, lambda r: np.linalg.norm(r) <= target)
             self._last_reuse = self.iterations - it0
             if ok:
                 return x
         self._last_reuse = 0
-        self._lu = self.factorize(state, data)
-        self._lu_matrix = self._last_matrix
-        self._lu_key, self._lu_versions = key, None
+        self._lu = self._factorize_symmetric(a, block)
+        self._lu_matrix = a
+        self._lu_key, self._lu_versions, self._lu_rows = key, None, block.rows
         return self._lu.solve(rhs)
 
-    def _gmres(self, a, rhs, forcing, max_iterations):
-        """GMRES on ``a``, right-preconditioned with the kept factorisation, no restart.
+    def _factorize_symmetric(self, a: sp.csr_matrix, block: GasBlock):
+        """Factorisation of the symmetric positive definite block matrix ``a`` (counted).
 
-        Starts from the preconditioner's solution ``x0 = M^-1 rhs``; minimises the true
-        residual over ``x0 + M^-1 K_k``; converged when ``||rhs - a x||_2 <= forcing
-        ||rhs||_2`` (checked on the true residual). Returns ``(x, converged)``.
+        An envelope Cholesky in the reverse Cuthill-McKee order of the block (kept on the
+        block: its pattern is fixed for the substep) when its envelope costs at most
+        `ENVELOPE_FLOPS_PER_ENTRY` multiply-adds per entry of ``a`` (chains and small patches:
+        cracks and joints); SuperLU otherwise (a two-dimensional region).
         """
-        target = forcing * float(np.linalg.norm(rhs))
-        x0 = self._lu.solve(rhs)
-        r0 = rhs - a @ x0
-        beta = float(np.linalg.norm(r0))
-        if beta <= target:
-            return x0, True
-        basis = [r0 / beta]
-        precond = []
-        hess = np.zeros((max_iterations + 1, max_iterations))
-        x = x0
-        for k in range(max_iterations):
-            self.iterations += 1
-            z = self._lu.solve(basis[k])
-            precond.append(z)
-            w = a @ z
-            for i in range(k + 1):  # modified Gram-Schmidt
-                hess[i, k] = float(w @ basis[i])
-                w = w - hess[i, k] * basis[i]
-            hess[k + 1, k] = float(np.linalg.norm(w))
-            e1 = np.zeros(k + 2)
-            e1[0] = beta
-            y = np.linalg.lstsq(hess[: k + 2, : k + 1], e1, rcond=None)[0]
-            estimate = float(np.linalg.norm(e1 - hess[: k + 2, : k + 1] @ y))
-            breakdown = not hess[k + 1, k] > 1e-300
-            if estimate <= target or breakdown or k == max_iterations - 1:
-                x = x0 + np.asarray(precond).T @ y
-                true = float(np.linalg.norm(rhs - a @ x))
-                if true <= target:
-                    return x, True
-                if breakdown:
-                    return x, False
-            if not breakdown:
-                basis.append(w / hess[k + 1, k])
-        return x, False
+        if block.order is None:
+            perm, first, flops = envelope_cost(a)
+            cheap = flops <= ENVELOPE_FLOPS_PER_ENTRY * a.nnz
+            block.order = (perm, first, flops) if cheap else False
+        if block.order:
+            try:
+                factor = EnvelopeCholesky(a, block.order)
+            except np.linalg.LinAlgError:
+                pass
+            else:
+                self.factorizations += 1
+                return factor
+        return self._factorize_matrix(a)
 
     # ----------------------------------------------------------------- spectral estimate
     def spectral_step(self, state: FlowState) -> float:

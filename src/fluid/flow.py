@@ -60,9 +60,9 @@ class StepReport:
     substep_balances : tuple of MassBalance
         One per substep when requested (``report_substeps=True``), else empty.
     solver_iterations : int
-        Iterative-refinement and preconditioned conjugate-gradient (liquid) and GMRES (gas
-        Newton systems) iterations of the implicit solves during the step (each costs about
-        one triangular solve).
+        Iterative-refinement and preconditioned conjugate-gradient iterations of the implicit
+        solves during the step (liquid systems and gas Newton systems; each costs about one
+        triangular solve).
     """
 
     time: float
@@ -228,7 +228,7 @@ class DarcyFlow:
 
     @property
     def solver_iterations(self) -> int:
-        """Refinement, preconditioned CG (liquid) and GMRES (gas) iterations so far (theta)."""
+        """Refinement and preconditioned CG iterations so far (theta scheme, liquid and gas)."""
         return self._solver.iterations
 
     def system_matrix(self, dt: float, theta: float = 1.0) -> sp.csr_matrix:

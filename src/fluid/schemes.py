@@ -15,9 +15,9 @@ the equation of state.
   not conservative (the two ends of a side see different flows): its balance defect is
   reported, not hidden.
 - `Theta`: ``theta = 1`` backward Euler, ``theta = 1/2`` Crank-Nicolson, with a sparse LU
-  factorisation (SuperLU) reused while it serves (`fluid._solver`): as a preconditioner of
-  conjugate gradients for the liquid's changed matrix, of GMRES for each Newton system of a
-  gas. Balance to solver tolerance.
+  factorisation reused while it serves (`fluid._solver`): as a preconditioner of conjugate
+  gradients for the liquid's changed matrix and for each Newton system of a gas (the symmetric
+  factor of its Newton matrix, on the nodes the gas reaches). Balance to solver tolerance.
 
 No endless loops. Every scheme counts its substeps before it starts and refuses a call that
 would take more than ``max_substeps`` (default `MAX_SUBSTEPS`), naming the count and the way
@@ -281,9 +281,9 @@ class Theta:
     max_reuse_iterations : int
         After the matrix changed (liquid: pore volume, geometry, permeability; gas: also the
         Newton iterate, so at every Newton iteration) the kept factorisation preconditions
-        conjugate gradients (liquid) or GMRES (gas, to `NEWTON_FORCING` of the Newton
-        residual); a solve that needs more iterations than this refactorises (>= 0), and so
-        does the next change after a solve that needed more than half of it. 0 refactorises
+        conjugate gradients (liquid; gas to `NEWTON_FORCING` of the Newton residual); a
+        solve that needs more iterations than this refactorises (>= 0), and so does the next
+        change after a solve that needed more than half of it. 0 refactorises
         every changed matrix (a factorisation per Newton iteration for a gas: the scheme
         before the reuse, for comparisons). Each iteration costs about one triangular solve;
         a SuperLU factorisation costs 30-45 of them at 1e4-1e5 nodes on the 2-core
@@ -378,47 +378,54 @@ class Theta:
     def _gas_newton(self, state, solver, h, t1):
         """Newton with backtracking on the residual norm for one theta step of the gas.
 
-        Each Newton system is solved by `fluid._solver.Solver.solve_gas` (kept factors as a
-        GMRES preconditioner, to `NEWTON_FORCING`); the iteration stops, as with exact
-        solves, when every relative update is below ``newton_tol`` or the residual is at its
-        round-off floor. Returns ``(p_new, dirichlet_inflow, inflow, iterations)`` or None if
-        it fails.
+        The unknowns are the free nodes with a conducting side or an inflow (`_solver.GasBlock`);
+        every other free node keeps its pressure exactly. Each Newton system is solved by
+        `fluid._solver.Solver.solve_gas` (kept factors precondition conjugate gradients, to
+        `NEWTON_FORCING`); the iteration stops, as with exact solves, when every relative
+        update is below ``newton_tol`` or the residual is at its round-off floor. Returns
+        ``(p_new, dirichlet_inflow, inflow, iterations)`` or None if it fails.
         """
         theta = self.theta
         gamma = state.eos[3]
-        fluid = state.fluid
-        f = state.free
-        vol = state.volume[f]
         p_old = state.pressure
         p_new = p_old.copy()
         state.apply_pressure_bcs(t1, p_new)
         q_bar = theta * state.inflow_vector(t1) + (1 - theta) * state.inflow_vector(state.time)
-        r_old = fluid.relative_density(p_old)
-        f_old = state.mass_outflow(p_old, r_old)
-        fixed = h * ((1 - theta) * f_old[f] - q_bar[f]) - vol * r_old[f]
+        inflow = h * float(np.sum(q_bar))
+        block = solver.gas_block(state, q_bar)
+        rows = block.rows
+        if rows.size == 0:  # nothing flows: every free node keeps its pressure
+            return p_new, 0.0, inflow, 0
+        vol = state.volume[rows]
+        f_old, r_old = block.outflow(p_old)
+        fixed = h * ((1 - theta) * f_old - q_bar[rows]) - vol * r_old
 
         def residual(p):
-            r = fluid.relative_density(p)
-            out = state.mass_outflow(p, r)
-            return vol * r[f] + h * theta * out[f] + fixed, r, out
+            out, r = block.outflow(p)
+            return vol * r + h * theta * out + fixed, r, out
+
+        def dirichlet_inflow(f_new):
+            return -h * (theta * np.sum(f_new) + (1 - theta) * np.sum(f_old))
 
         res, r_new, f_new = residual(p_new)
         norm = np.linalg.norm(res)
         for iterations in range(1, self.max_newton + 1):
-            dr = r_new / (gamma * p_new)
-            data = solver.gas_jacobian_data(state, theta, h, p_new, r_new, dr)
-            delta = solver.solve_gas(
-                state, h, theta, data, -res, self.max_reuse_iterations, NEWTON_FORCING
+            x = p_new[rows]
+            # J = A R with A = diag(V r'/r) + theta h L symmetric (r'/r = 1/(gamma p)): solve
+            # A y = -res, then the update is y / r
+            data = block.matrix_data(theta * h, vol / (gamma * x))
+            y = solver.solve_gas(
+                block, h, theta, data, -res, self.max_reuse_iterations, NEWTON_FORCING
             )
-            x = p_new[f]
+            delta = y / r_new
             # every iterate stays above a tenth of the current one, node by node (a global
             # shrink would let one node draining towards zero stall the whole front)
             alpha = 1.0
             # round-off of the residual: the stored masses and the flows it balances
-            noise = 1e-13 * (float(np.linalg.norm(vol * r_new[f])) + float(np.linalg.norm(fixed)))
+            noise = 1e-13 * (float(np.linalg.norm(vol * r_new)) + float(np.linalg.norm(fixed)))
             for _ in range(40):
                 trial = p_new.copy()
-                trial[f] = np.maximum(x + alpha * delta, 0.1 * x)
+                trial[rows] = np.maximum(x + alpha * delta, 0.1 * x)
                 res_t, r_t, f_t = residual(trial)
                 norm_t = np.linalg.norm(res_t)
                 if norm_t <= (1 - 1e-4 * alpha) * norm or norm_t <= noise:
@@ -428,14 +435,12 @@ class Theta:
                 if norm > 10.0 * noise:
                     return None
                 # no descent left below the round-off of the residual: converged
-                d_in = -h * (theta * np.sum(f_new[f]) + (1 - theta) * np.sum(f_old[f]))
-                return p_new, d_in, h * float(np.sum(q_bar)), iterations
+                return p_new, dirichlet_inflow(f_new), inflow, iterations
             p_new, res, r_new, f_new, norm = trial, res_t, r_t, f_t, norm_t
-            step = np.max(np.abs(trial[f] - x) / x)
-            floor = 1e-14 * float(np.max(vol * r_new[f]))
+            step = np.max(np.abs(trial[rows] - x) / x)
+            floor = 1e-14 * float(np.max(vol * r_new))
             if step <= self.newton_tol or np.max(np.abs(res)) <= floor or norm <= noise:
-                d_in = -h * (theta * np.sum(f_new[f]) + (1 - theta) * np.sum(f_old[f]))
-                return p_new, d_in, h * float(np.sum(q_bar)), iterations
+                return p_new, dirichlet_inflow(f_new), inflow, iterations
         return None
 
 
