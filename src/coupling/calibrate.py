@@ -167,6 +167,11 @@ class SpecimenSpec:
     brazilian_strain_rate: float = spec(
         0.1, kind="float", unit="1/s", lo=0.0, lo_open=True, doc="Brazilian platen rate / D."
     )
+    ucs_stop_fraction: float = spec(
+        0.5, kind="float", lo=0.0, hi=1.0, lo_open=True, hi_open=True,
+        doc="The UCS test ends at a drop of the stress below this fraction of its running "
+        "peak, and reads the UCS there (0.95: at the first failure).",
+    )  # fmt: skip
     seed: int = spec(0, kind="int", lo=0, doc="Seed of the packings (disc k: seed + k).")
 
 
@@ -412,8 +417,8 @@ class _Stage:
 
     def ucs_call(self, rock, **kw):
         s = self.spec.specimens
-        return (labtests.uniaxial_compression, (rock, self.width, self.height),
-                dict(strain_rate=s.strain_rate, **kw))  # fmt: skip
+        kw = dict(strain_rate=s.strain_rate, stop_fraction=s.ucs_stop_fraction, **kw)
+        return (labtests.uniaxial_compression, (rock, self.width, self.height), kw)
 
     def brazilian_calls(self, rock):
         s = self.spec.specimens
