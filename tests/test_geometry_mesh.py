@@ -12,6 +12,7 @@ from particle_lattice.geometry import (
     square_lattice,
     triangular_lattice,
 )
+from particle_lattice.geometry import mesh as mesh_module
 
 
 def _random_points(seed, n=60):
@@ -270,6 +271,19 @@ def test_triangle_angles_sum_to_pi_and_follow_the_law_of_cosines(seed):
     np.testing.assert_allclose(a**2, b**2 + c**2 - 2 * b * c * np.cos(ang), rtol=1e-9, atol=1e-14)
     lattice = delaunay_mesh(triangular_lattice(6, 6, 0.5))
     np.testing.assert_allclose(lattice.triangle_angles, np.pi / 3, rtol=1e-12)
+
+
+@settings(max_examples=15, deadline=None)
+@given(st.integers(0, 2**31 - 1))
+def test_min_angle_is_the_smallest_triangle_angle(seed):
+    mesh = delaunay_mesh(_random_points(seed), max_side_factor=3.0)
+    # arccos near 0 loses digits (d arccos / dx is infinite at 1): compare sines
+    assert abs(np.sin(mesh.min_angle) - np.sin(mesh.triangle_angles.min())) <= 1e-7
+    lattice = delaunay_mesh(triangular_lattice(6, 6, 0.5))
+    assert abs(lattice.min_angle - np.pi / 3) <= 1e-12
+    # a triangle of zero area has an angle of 0
+    flat = np.array([[0.0, 0.0], [1.0, 0.0], [2.0, 0.0]])
+    assert mesh_module._max_angle_cosine(flat, np.array([[0, 1, 2]])) == 2.0
 
 
 def test_triangle_source_maps_to_the_qhull_simplices():

@@ -15,6 +15,31 @@ _BLOCK = 1024  # rows per parallel work item
 
 
 @njit(cache=True)
+def hole_void_area(position, radius, loop):
+    """Area of a hole's void [m^2] (`coupling.blast.hole_void_area`).
+
+    The clockwise polygon through the wall centres ``loop`` less, at each wall disk, the
+    sector of its interior angle: from the edge to the previous vertex, counter-clockwise to
+    the edge to the next one, in ``[0, 2 pi)``.
+    """
+    n = loop.shape[0]
+    twice = 0.0
+    sectors = 0.0
+    for k in range(n):
+        a = loop[k]
+        b = loop[(k + 1) % n]
+        z = loop[(k - 1) % n]
+        xa, ya = position[a, 0], position[a, 1]
+        twice += xa * position[b, 1] - position[b, 0] * ya
+        ang = np.arctan2(position[b, 1] - ya, position[b, 0] - xa) - np.arctan2(
+            position[z, 1] - ya, position[z, 0] - xa
+        )
+        ang = ang % (2.0 * np.pi)
+        sectors += 0.5 * ang * radius[a] * radius[a]
+    return -0.5 * twice - sectors
+
+
+@njit(cache=True)
 def _gather_rows(lo, hi, points, tri, indptr, indices, slots, pbar, t, out):
     """Rows ``lo:hi`` of the interior part of the pressure force, gathered per node."""
     for a in range(lo, hi):

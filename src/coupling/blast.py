@@ -487,17 +487,12 @@ def hole_void_area(position: np.ndarray, radius: np.ndarray, loop: np.ndarray) -
     """Area of the hole's void [m^2]: its wall polygon less the wall disks' sectors inside.
 
     The polygon runs through the wall centres (``loop``, clockwise); the sector of wall disk
-    ``a`` inside it spans the polygon's interior angle at ``a``.
+    ``a`` inside it spans the polygon's interior angle at ``a`` (`coupling._kernels`: one pass,
+    called for every hole twice a step).
     """
-    poly = position[loop]
-    area = -_signed_area(poly)
-    prev = np.roll(poly, 1, axis=0) - poly
-    nxt = np.roll(poly, -1, axis=0) - poly
-    # interior angle of a clockwise polygon: from the edge to the previous vertex,
-    # counter-clockwise to the edge to the next one
-    ang = np.mod(np.arctan2(nxt[:, 1], nxt[:, 0]) - np.arctan2(prev[:, 1], prev[:, 0]), 2 * np.pi)
-    r = radius[loop]
-    return float(area - np.sum(0.5 * ang * r * r))
+    from ._kernels import hole_void_area as kernel
+
+    return float(kernel(position, radius, np.asarray(loop, dtype=np.int64)))
 
 
 # ---------------------------------------------------------------------------------------------

@@ -787,7 +787,7 @@ class _FluidLink:
             moved2 = _kernels.max_squared_distance(x, self._angle_reference)
             if moved2 > (ANGLE_CHECK_MOTION * self.r_min) ** 2:
                 self._angle_reference = x.copy()
-                if np.degrees(moved.triangle_angles.min()) < pol.min_angle:
+                if np.degrees(moved.min_angle) < pol.min_angle:
                     return "angle"
         return ""
 

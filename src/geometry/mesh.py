@@ -32,6 +32,7 @@ removal, non-finite positions, and non-integer node indices.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numba
@@ -295,6 +296,17 @@ class TriangleMesh:
         cross = u[..., 0] * v[..., 1] - u[..., 1] * v[..., 0]
         dot = u[..., 0] * v[..., 0] + u[..., 1] * v[..., 1]
         return np.arctan2(cross, dot)
+
+    @property
+    def min_angle(self) -> float:
+        """Smallest interior angle of the mesh [rad] (that of `triangle_angles`, to round-off).
+
+        One pass over the triangles without trigonometry: the largest cosine of an angle,
+        ``u . v / (|u| |v|)``, then one ``arccos``. An inverted or degenerate triangle gives 0.
+        """
+        if self.n_triangles == 0:
+            return math.pi
+        return float(np.arccos(min(1.0, _max_angle_cosine(self.points, self.triangles))))
 
     def side_index(self, pairs) -> np.ndarray:
         """Side index of each particle pair, ``-1`` where the pair is not a side of the mesh.
@@ -771,6 +783,28 @@ def _triangle_area_rows(lo, hi, pts, tri, area, third):
         if not a2 > 0.0:
             bad += 1
     return bad
+
+
+@njit(cache=True)
+def _max_angle_cosine(pts, tri):
+    """The largest cosine of an interior angle over the triangles (2 for a non-positive area)."""
+    worst = -1.0
+    for t in range(tri.shape[0]):
+        a, b, c = tri[t, 0], tri[t, 1], tri[t, 2]
+        abx, aby = pts[b, 0] - pts[a, 0], pts[b, 1] - pts[a, 1]
+        bcx, bcy = pts[c, 0] - pts[b, 0], pts[c, 1] - pts[b, 1]
+        cax, cay = pts[a, 0] - pts[c, 0], pts[a, 1] - pts[c, 1]
+        if abx * bcy - aby * bcx <= 0.0:
+            return 2.0
+        lab = np.sqrt(abx * abx + aby * aby)
+        lbc = np.sqrt(bcx * bcx + bcy * bcy)
+        lca = np.sqrt(cax * cax + cay * cay)
+        # the angle at a is between ab and -ca, at b between bc and -ab, at c between ca and -bc
+        ca_ = -(abx * cax + aby * cay) / (lab * lca)
+        cb_ = -(bcx * abx + bcy * aby) / (lbc * lab)
+        cc_ = -(cax * bcx + cay * bcy) / (lca * lbc)
+        worst = max(worst, max(ca_, max(cb_, cc_)))
+    return worst
 
 
 @njit(cache=True)
