@@ -128,11 +128,19 @@ def test_swebrec_fit_recovers_parameters(x50, ratio, b, noise, seed):
     x = np.geomspace(x50 / 20.0, xmax, 50)
     p = np.clip(fr.swebrec(x, x50, xmax, b) + noise * rng.normal(size=x.size), 0.0, 1.0)
     fit = fr.fit_swebrec(x, p)
-    tol = 1e-5 if noise == 0.0 else 0.10
-    assert fit.x50 == pytest.approx(x50, rel=tol)
-    assert fit.b == pytest.approx(b, rel=tol)
-    assert fit.xmax == pytest.approx(xmax, rel=tol if noise == 0.0 else 0.25)
     assert fit.rms <= 2 * noise + 1e-9
+    if noise == 0.0:
+        assert fit.x50 == pytest.approx(x50, rel=1e-5)
+        assert fit.b == pytest.approx(b, rel=1e-5)
+        assert fit.xmax == pytest.approx(xmax, rel=1e-5)
+        return
+    # with noise, x50 (where the curve is steepest) is well determined; xmax and b are not
+    # when the curve is steep (b = 4, x50 / 20 to 19 x50: xmax read 25 % high for one draw),
+    # so the fitted curve is compared with the true one: within 4 noise levels (measured up
+    # to 2.9 over 145 draws at the corners of the ranges)
+    assert fit.x50 == pytest.approx(x50, rel=0.10)
+    fitted = fr.swebrec(x, fit.x50, fit.xmax, fit.b)
+    assert np.max(np.abs(fitted - fr.swebrec(x, x50, xmax, b))) <= 4 * noise
 
 
 @pytest.mark.parametrize("kind", ["rr", "swebrec"])
