@@ -83,12 +83,11 @@ class GasBlock:
     def size(self) -> int:
         return int(self.rows.size)
 
-    def outflow(self, p: np.ndarray):
-        """``(F, r)`` of each row at pressures ``p`` (every node's; the block's nodes are read).
+    def outflow(self, pn: np.ndarray):
+        """``(F, r)`` of each row at the pressures ``pn`` of the block's ``nodes`` [Pa].
 
         ``F`` the net mass outflow [m^3/s at reference density], ``r`` the relative density.
         """
-        pn = p[self.nodes]
         gamma = self._fluid.gamma
         r = self._fluid.relative_density(pn)
         phi = gamma / (gamma + 1.0) * pn * r  # the Kirchhoff potential (`_kernels.potential`)

@@ -396,21 +396,27 @@ class Theta:
         rows = block.rows
         if rows.size == 0:  # nothing flows: every free node keeps its pressure
             return p_new, 0.0, inflow, 0
+        # the Newton iterates are the block's nodes' pressures: its rows, then the prescribed
+        # nodes they touch (held at their new values)
+        nodes, n = block.nodes, rows.size
         vol = state.volume[rows]
-        f_old, r_old = block.outflow(p_old)
+        f_old, r_old = block.outflow(p_old[nodes])
         fixed = h * ((1 - theta) * f_old - q_bar[rows]) - vol * r_old
 
-        def residual(p):
-            out, r = block.outflow(p)
+        def residual(pn):
+            out, r = block.outflow(pn)
             return vol * r + h * theta * out + fixed, r, out
 
-        def dirichlet_inflow(f_new):
-            return -h * (theta * np.sum(f_new) + (1 - theta) * np.sum(f_old))
+        def done(pn, f_new, iterations):
+            p_new[rows] = pn[:n]
+            d_in = -h * (theta * np.sum(f_new) + (1 - theta) * np.sum(f_old))
+            return p_new, d_in, inflow, iterations
 
-        res, r_new, f_new = residual(p_new)
+        pn = p_new[nodes]
+        res, r_new, f_new = residual(pn)
         norm = np.linalg.norm(res)
         for iterations in range(1, self.max_newton + 1):
-            x = p_new[rows]
+            x = pn[:n]
             # J = A R with A = diag(V r'/r) + theta h L symmetric (r'/r = 1/(gamma p)): solve
             # A y = -res, then the update is y / r
             data = block.matrix_data(theta * h, vol / (gamma * x))
@@ -424,8 +430,8 @@ class Theta:
             # round-off of the residual: the stored masses and the flows it balances
             noise = 1e-13 * (float(np.linalg.norm(vol * r_new)) + float(np.linalg.norm(fixed)))
             for _ in range(40):
-                trial = p_new.copy()
-                trial[rows] = np.maximum(x + alpha * delta, 0.1 * x)
+                trial = pn.copy()
+                trial[:n] = np.maximum(x + alpha * delta, 0.1 * x)
                 res_t, r_t, f_t = residual(trial)
                 norm_t = np.linalg.norm(res_t)
                 if norm_t <= (1 - 1e-4 * alpha) * norm or norm_t <= noise:
@@ -435,12 +441,12 @@ class Theta:
                 if norm > 10.0 * noise:
                     return None
                 # no descent left below the round-off of the residual: converged
-                return p_new, dirichlet_inflow(f_new), inflow, iterations
-            p_new, res, r_new, f_new, norm = trial, res_t, r_t, f_t, norm_t
-            step = np.max(np.abs(trial[rows] - x) / x)
+                return done(pn, f_new, iterations)
+            pn, res, r_new, f_new, norm = trial, res_t, r_t, f_t, norm_t
+            step = np.max(np.abs(trial[:n] - x) / x)
             floor = 1e-14 * float(np.max(vol * r_new))
             if step <= self.newton_tol or np.max(np.abs(res)) <= floor or norm <= noise:
-                return p_new, dirichlet_inflow(f_new), inflow, iterations
+                return done(pn, f_new, iterations)
         return None
 
 
