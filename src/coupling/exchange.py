@@ -42,6 +42,7 @@ import scipy.linalg as sla
 import scipy.sparse as sp
 
 from particle_lattice.geometry import TriangleMesh
+from particle_lattice.geometry import mesh as geometry_mesh
 
 from . import _kernels
 
@@ -372,7 +373,9 @@ def pressure_forces(
         raise ValueError(f"form must be 'full' or 'seed', got {form!r}")
     force = np.empty((mesh.n_nodes, 2))
     bf = (mesh.boundary_face_nodes, mesh.boundary_face_lengths, mesh.boundary_face_normals, pb)
-    if mesh.n_nodes >= _kernels.PARALLEL_MIN_NODES and numba.get_num_threads() > 1:
+    if mesh.n_nodes >= _kernels.PARALLEL_MIN_NODES and (
+        numba.get_num_threads() >= geometry_mesh.PARALLEL_MIN_THREADS
+    ):
         _kernels.pressure_forces_parallel(
             mesh.points, mesh.triangles, mesh.node_triangle_indptr, mesh.node_triangle_indices,
             mesh.node_triangle_slots, p, *bf, float(thickness), force,

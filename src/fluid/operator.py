@@ -28,6 +28,7 @@ import numba
 import numpy as np
 import scipy.sparse as sp
 
+from particle_lattice.geometry import mesh as geometry_mesh
 from particle_lattice.geometry.mesh import TriangleMesh
 
 from . import _kernels
@@ -234,7 +235,9 @@ def _operator_from(mesh, mobility, thickness, csr) -> FlowOperator:
     mobility = np.ascontiguousarray(mobility, dtype=np.float64)
     side_cond = np.empty(mesh.n_sides)
     cond = np.empty(entry_sides.shape[0])
-    if mesh.n_nodes >= _kernels.PARALLEL_MIN_NODES and numba.get_num_threads() > 1:
+    if mesh.n_nodes >= _kernels.PARALLEL_MIN_NODES and (
+        numba.get_num_threads() >= geometry_mesh.PARALLEL_MIN_THREADS
+    ):
         _kernels.conductances_parallel(
             mesh.points, mesh.triangles, mesh.triangle_areas, mobility, mesh.side_triangles,
             mesh.triangle_sides, entry_sides, float(thickness), side_cond, cond,

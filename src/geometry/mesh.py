@@ -66,6 +66,13 @@ COLLINEAR_RATIO = 1e-12
 #: one thread: a parallel region costs more than the whole pass).
 PARALLEL_MIN_NODES = 20_000
 
+#: The deterministic parallel form of this pass gathers per node (or side) what the serial one
+#: scatters per triangle: more work per item. On the 2-core development machine the 2-thread
+#: pass was 1.1-2.4x slower than the serial one at 7.4e4, 3.0e5 and 1.0e6 nodes (side
+#: conductances, pressure forces, areas); it runs from this many numba threads (more than 2
+#: untested).
+PARALLEL_MIN_THREADS = 4
+
 
 def as_node_indices(name: str, values, n_nodes: int | None, shape_tail: tuple = ()) -> np.ndarray:
     """Validated int64 node indices in ``[0, n_nodes)`` (``>= 0`` when ``n_nodes`` is None).
@@ -843,7 +850,7 @@ def _areas(pts, tri, indptr, indices, area, nodal) -> int:
     same floats on any thread count). Returns the number of triangles with ``area <= 0``.
     """
     third = np.empty(tri.shape[0])
-    if pts.shape[0] >= PARALLEL_MIN_NODES and numba.get_num_threads() > 1:
+    if pts.shape[0] >= PARALLEL_MIN_NODES and numba.get_num_threads() >= PARALLEL_MIN_THREADS:
         return _areas_parallel(pts, tri, indptr, indices, area, third, nodal)
     return _areas_serial(pts, tri, indptr, indices, area, third, nodal)
 
