@@ -92,6 +92,23 @@ def test_calibrated_tables_make_a_scene():
     assert json.loads(cal.json_records()) == records
 
 
+def test_a_calibration_that_is_not_quasi_static_does_not_pass():
+    spec = calibrate.parse_targets(SMALL)
+    material = sc.MicroMaterial(
+        normal_stiffness=1.1e11, shear_stiffness=3.3e10, rotational_stiffness=3.3e10,
+        density=3100.0, tensile_force=8.7e4, cohesion_force=5.1e5, friction_angle=30.0,
+    )  # fmt: skip
+    rock = labtests.Rock(material, calibrate._packing_table(spec), contacts=sc.Contacts())
+    records = [{"property": "ucs", "target": 150e6, "achieved": 151e6, "relative_error": 0.0067}]
+    tol = calibrate.QUASI_STATIC_TOLERANCE
+    for change, ok in ((0.5 * tol, True), (-0.5 * tol, True), (-2.5 * tol, False)):
+        cal = calibrate.Calibration(spec, material, rock, records, {}, [], [], 0, 0.0,
+                                    {"ucs": change})  # fmt: skip
+        assert cal.quasi_static() is ok
+        assert cal.passed() is ok
+        assert ("NOT quasi-static" in cal.table()) is not ok
+
+
 @pytest.mark.parametrize("sign", [1.0, -1.0])  # increasing (strengths) and decreasing (nu)
 @pytest.mark.parametrize("start", [(0.0, 4.0), (0.5, 0.6)])  # bracketing, and not
 def test_root_search_finds_the_root_of_a_monotone_function(sign, start):

@@ -35,7 +35,7 @@ import json
 import math
 import time
 import tomllib
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -76,6 +76,10 @@ def example_targets_path(name: str) -> str:
 #: Axial strain of the elastic uniaxial tests (unbreakable bonds): the moduli are fitted from
 #: 10 % to 50 % of it, past the start-up waves of the platen (at 2e-4 they read E 30 % low).
 ELASTIC_STRAIN = 1e-3
+
+#: The quasi-static check of the verification run: halving the loading rate may change a peak
+#: by at most this fraction (docs/calibration.md).
+QUASI_STATIC_TOLERANCE = 0.02
 
 # ---------------------------------------------------------------------------------------------
 # the targets file
@@ -290,7 +294,9 @@ class Calibration:
     `coupling.labtests.LabResult` of that run by test (``"ucs"``, ``"brazilian"`` list,
     ``"biaxial"`` list). ``history``: every search point, one dict each (stage, parameters,
     measures). ``notes``: what could not be reached and why. ``simulations`` counts the lab
-    tests run, ``wall_seconds`` the whole calibration.
+    tests run, ``wall_seconds`` the whole calibration. ``rate_changes``: the relative change of
+    the UCS and of the first disc's Brazilian strength when the verification run repeats them
+    at half the loading rate (the quasi-static check: within `QUASI_STATIC_TOLERANCE`).
     """
 
     spec: CalibrationSpec
@@ -302,11 +308,17 @@ class Calibration:
     notes: list
     simulations: int
     wall_seconds: float
+    rate_changes: dict = field(default_factory=dict)
+
+    def quasi_static(self) -> bool:
+        """Whether halving the loading rate changed each verified peak by at most 2 %."""
+        return all(abs(v) <= QUASI_STATIC_TOLERANCE for v in self.rate_changes.values())
 
     def passed(self) -> bool:
-        """Whether every target is within the targets' tolerance."""
+        """Whether every target is within the targets' tolerance, in quasi-static tests."""
         tol = self.spec.targets.tolerance
-        return all(abs(r["relative_error"]) <= tol for r in self.records)
+        within = all(abs(r["relative_error"]) <= tol for r in self.records)
+        return within and self.quasi_static()
 
     def json_records(self) -> str:
         """The records as JSON (one object per target)."""
@@ -320,6 +332,9 @@ class Calibration:
                 f"{r['property']:<22} {r['target']:>12.4g} {r['achieved']:>12.4g} "
                 f"{r['relative_error']:>+11.4f}"
             )
+        for name, change in self.rate_changes.items():
+            verdict = "ok" if abs(change) <= QUASI_STATIC_TOLERANCE else "NOT quasi-static"
+            lines.append(f"{name} at half the loading rate: {change:+.4f} ({verdict})")
         return "\n".join(lines)
 
 
@@ -529,12 +544,16 @@ def _calibrate(spec_: CalibrationSpec, runner: _Runner, say, t_start) -> Calibra
     rock = _strength_stage(spec_, rock, stage, history, notes, say)
     # ---- the fresh verification run
     say("verification run")
-    calls = [stage.ucs_call(rock)] + stage.brazilian_calls(rock)
+    braz_calls = stage.brazilian_calls(rock)
+    fn, args, kw = braz_calls[0]
+    braz_calls[0] = (fn, args, dict(kw, check_rate=True))
+    calls = [stage.ucs_call(rock, check_rate=True)] + braz_calls
     w, h = stage.width, stage.height
     calls += [(labtests.biaxial_compression, (rock, w, h, s3),
                dict(strain_rate=spec_.specimens.strain_rate))
               for s3 in spec_.specimens.confining]  # fmt: skip
     out = runner.run(calls)
+    runner.count += 2  # the UCS test and disc 0 ran again at half the rate
     nd = spec_.specimens.brazilian_discs
     ucs, braz, biax = out[0], out[1 : 1 + nd], out[1 + nd :]
     sigma_t = float(np.mean([b.peak_stress for b in braz]))
@@ -553,12 +572,21 @@ def _calibrate(spec_: CalibrationSpec, runner: _Runner, say, t_start) -> Calibra
             notes.append(f"friction angle of the biaxial peaks: {env.friction_angle:.1f} deg")
     elif tg.friction_angle is not None:
         notes.append("targets.friction_angle needs specimens.confining stresses: not measured")
+    rate_changes = {"ucs": float(ucs.peak_change_half_rate),
+                    "tensile_strength (disc 0)": float(braz[0].peak_change_half_rate)}  # fmt: skip
+    for name, change in rate_changes.items():
+        if abs(change) > QUASI_STATIC_TOLERANCE:
+            notes.append(
+                f"{name} changed by {change:+.1%} at half the loading rate (quasi-static within "
+                f"{QUASI_STATIC_TOLERANCE:.0%}): lower [specimens] strain_rate or "
+                "brazilian_strain_rate, or read the peak differently (ucs_stop_fraction)"
+            )
     scatter = float(np.std([b.peak_stress for b in braz]) / sigma_t) if nd > 1 else 0.0
     notes.append(f"Brazilian strength scatter over {nd} discs: {scatter:.1%} (std / mean)")
     return Calibration(
         spec_, rock.material, rock, records,
         {"ucs": ucs, "brazilian": list(braz), "biaxial": list(biax)}, history, notes,
-        runner.count, time.perf_counter() - t_start,
+        runner.count, time.perf_counter() - t_start, rate_changes,
     )  # fmt: skip
 
 
