@@ -68,13 +68,19 @@ def test_elastic_stage_reaches_e_and_nu_on_a_random_packing():
     assert m.rotational_stiffness == pytest.approx(m.shear_stiffness)  # Kr / Ks = 1 kept
 
 
-def test_calibrated_tables_make_a_scene():
+def _small_rock():
+    """The SMALL targets with a hand-made micro material (no calibration run)."""
     spec = calibrate.parse_targets(SMALL)
     material = sc.MicroMaterial(
         normal_stiffness=1.1e11, shear_stiffness=3.3e10, rotational_stiffness=3.3e10,
         density=3100.0, tensile_force=8.7e4, cohesion_force=5.1e5, friction_angle=30.0,
     )  # fmt: skip
-    rock = labtests.Rock(material, calibrate._packing_table(spec), contacts=sc.Contacts())
+    return spec, material, labtests.Rock(material, calibrate._packing_table(spec),
+                                         contacts=sc.Contacts())  # fmt: skip
+
+
+def test_calibrated_tables_make_a_scene():
+    spec, material, rock = _small_rock()
     records = [{"property": "young", "target": 40e9, "achieved": 40e9, "relative_error": 0.0}]
     cal = calibrate.Calibration(spec, material, rock, records, {}, [], [], 0, 0.0)
     text = (
@@ -93,12 +99,7 @@ def test_calibrated_tables_make_a_scene():
 
 
 def test_a_calibration_that_is_not_quasi_static_does_not_pass():
-    spec = calibrate.parse_targets(SMALL)
-    material = sc.MicroMaterial(
-        normal_stiffness=1.1e11, shear_stiffness=3.3e10, rotational_stiffness=3.3e10,
-        density=3100.0, tensile_force=8.7e4, cohesion_force=5.1e5, friction_angle=30.0,
-    )  # fmt: skip
-    rock = labtests.Rock(material, calibrate._packing_table(spec), contacts=sc.Contacts())
+    spec, material, rock = _small_rock()
     records = [{"property": "ucs", "target": 150e6, "achieved": 151e6, "relative_error": 0.0067}]
     tol = calibrate.QUASI_STATIC_TOLERANCE
     for change, ok in ((0.5 * tol, True), (-0.5 * tol, True), (-2.5 * tol, False)):
