@@ -37,6 +37,10 @@ def _crack_nodes(flow, hole, crack):
     return np.setdiff1d(nodes, hole)
 
 
+def _never(block, max_reuse_iterations):
+    return None
+
+
 def _every_free_node(gas_block):
     return lambda state, source: gas_block(state, np.ones_like(source))
 
@@ -60,13 +64,20 @@ def test_block_solve_matches_the_solve_over_every_free_node():
     for whole in (False, True):
         flow, hole, crack = _cracked_flow()
         solver = flow._solver
-        if whole:  # every free node an unknown, as if each had an inflow
+        if whole:  # every free node an unknown, as if each had an inflow, by the Python Newton
             solver.gas_block = _every_free_node(solver.gas_block)
+            solver.fresh_envelope = _never
         p0 = flow.pressure.copy()
         for _ in range(5):
             flow.advance(2e-6)
         results.append((flow, p0))
     (blk, p0), (full, _) = results
+    # the crack (a chain) is solved by the numba Newton with a fresh envelope factor at each
+    # iteration (`fluid._gas_newton`), the whole free set by the Python Newton (`_never`):
+    # two implementations of one scheme
+    state = blk.state
+    crack_block = blk._solver.gas_block(state, np.zeros(state.pressure.size))
+    assert blk._solver.fresh_envelope(crack_block, 20) is not None
     np.testing.assert_allclose(blk.pressure, full.pressure, rtol=1e-10, atol=0)
     # the gas went up the crack, and nowhere else
     nodes = _crack_nodes(blk, hole, crack)

@@ -116,6 +116,18 @@ def envelope_cost(a: sp.csr_matrix):
     return perm, first, float(np.sum(w.astype(np.float64) ** 2))
 
 
+def affordable_iterations(factor_flops, factor_entries, matrix_entries, n) -> int:
+    """Conjugate-gradient iterations that cost as much as a factorisation of ``factor_flops``.
+
+    An iteration as `fluid._solver.Solver._pcg` does it: a solve with a factor of
+    ``factor_entries``, two products with a matrix of ``matrix_entries`` (the update and the
+    true residual), eight vector operations of length ``n``. 0 below two (a reuse that can
+    afford one iteration is not worth trying).
+    """
+    k = int(factor_flops / (2.0 * factor_entries + 4.0 * matrix_entries + 8.0 * n))
+    return k if k >= 2 else 0
+
+
 class EnvelopeCholesky:
     """``A = P^T L L^T P`` of a symmetric positive definite ``a`` (CSR, both triangles).
 
@@ -144,14 +156,8 @@ class EnvelopeCholesky:
         self.flops = flops + a.nnz  # the factorisation's multiply-adds, with filling it
 
     def affordable_iterations(self, matrix_entries: int) -> int:
-        """Conjugate-gradient iterations that cost as much as this factorisation.
-
-        An iteration: a solve, a product with a matrix of ``matrix_entries``, five vector
-        operations. 0 below two (a reuse that can afford one iteration is not worth trying).
-        """
-        n = self.perm.size
-        k = int(self.flops / (2.0 * self.nnz + 2.0 * matrix_entries + 5.0 * n))
-        return k if k >= 2 else 0
+        """`affordable_iterations` of this factorisation, for a matrix of ``matrix_entries``."""
+        return affordable_iterations(self.flops, self.nnz, matrix_entries, self.perm.size)
 
     @property
     def nnz(self) -> int:

@@ -47,7 +47,7 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
 from . import _kernels
-from ._envelope import EnvelopeCholesky, envelope_cost
+from ._envelope import EnvelopeCholesky, affordable_iterations, envelope_cost
 from .state import FREE, FlowState
 
 #: Largest envelope Cholesky, in multiply-adds per matrix entry (`Solver._factorize_symmetric`).
@@ -75,7 +75,7 @@ class GasBlock:
         self.ent_ptr, self.ent, self.ent_node = ent_ptr, ent, ent_node
         self.m_indptr, self.m_indices, self.m_pos, self.m_diag = m_indptr, m_indices, m_pos, m_diag
         self.topology = state.versions["topology"]
-        self._cond, self._fluid = op.conductance, state.fluid
+        self.cond, self._fluid = op.conductance, state.fluid
         self.order = None  # the factorisation's ordering, once chosen (`Solver.solve_gas`)
         self._matrix = None
 
@@ -94,7 +94,7 @@ class GasBlock:
         n = self.rows.size
         out = np.empty(n)
         with _kernels.serial_below(n):
-            _kernels.gas_block_outflow(n, self.ent_ptr, self.ent, self.ent_node, self._cond,
+            _kernels.gas_block_outflow(n, self.ent_ptr, self.ent, self.ent_node, self.cond,
                                        phi, out)  # fmt: skip
         return out, r[:n]
 
@@ -102,7 +102,7 @@ class GasBlock:
         """Data of ``diag(diagonal) + scale L`` in the block pattern (see `_kernels`)."""
         data = np.empty(self.m_indices.size)
         with _kernels.serial_below(self.rows.size):
-            _kernels.gas_block_matrix(self.rows, self.ent_ptr, self.ent, self._cond, self.m_pos,
+            _kernels.gas_block_matrix(self.rows, self.ent_ptr, self.ent, self.cond, self.m_pos,
                                       self.m_diag, scale, diagonal, data)  # fmt: skip
         return data
 
@@ -351,6 +351,38 @@ class Solver:
         self._lu_key, self._lu_versions, self._lu_rows = key, None, block.rows
         return self._lu.solve(rhs)
 
+    @staticmethod
+    def _choose_order(block: GasBlock) -> None:
+        """``block.order``: the envelope's ``(perm, first, flops)``, or False for SuperLU."""
+        if block.order is None:
+            n = block.rows.size  # the pattern decides (not `block.matrix`, whose data it is)
+            a = sp.csr_matrix((np.ones(block.m_indices.size), block.m_indices, block.m_indptr),
+                              shape=(n, n))  # fmt: skip
+            perm, first, flops = envelope_cost(a)
+            cheap = flops <= ENVELOPE_FLOPS_PER_ENTRY * a.nnz
+            block.order = (perm, first, flops) if cheap else False
+
+    def fresh_envelope(self, block: GasBlock, max_reuse_iterations: int):
+        """The envelope order when each Newton iteration should factorise afresh, else None.
+
+        Returns ``(perm, inv, first, env_ptr)`` for `fluid._gas_newton`. That is when the
+        block is envelope-factorised and a reuse could not afford two conjugate-gradient
+        iterations (`fluid._envelope.affordable_iterations`), or when ``max_reuse_iterations``
+        is 0.
+        """
+        self._choose_order(block)
+        if not block.order:
+            return None
+        perm, first, flops = block.order
+        n, nnz = block.rows.size, block.m_indices.size
+        env_ptr = np.zeros(n + 1, dtype=np.int64)
+        np.cumsum(np.arange(n) - first + 1, out=env_ptr[1:])
+        if max_reuse_iterations > 0 and affordable_iterations(flops + nnz, env_ptr[-1], nnz, n):
+            return None
+        inv = np.empty_like(perm)
+        inv[perm] = np.arange(n)
+        return perm, inv, first, env_ptr
+
     def _factorize_symmetric(self, a: sp.csr_matrix, block: GasBlock):
         """Factorisation of the symmetric positive definite block matrix ``a`` (counted).
 
@@ -359,10 +391,7 @@ class Solver:
         `ENVELOPE_FLOPS_PER_ENTRY` multiply-adds per entry of ``a`` (chains and small patches:
         cracks and joints); SuperLU otherwise (a two-dimensional region).
         """
-        if block.order is None:
-            perm, first, flops = envelope_cost(a)
-            cheap = flops <= ENVELOPE_FLOPS_PER_ENTRY * a.nnz
-            block.order = (perm, first, flops) if cheap else False
+        self._choose_order(block)
         if block.order:
             try:
                 factor = EnvelopeCholesky(a, block.order)

@@ -36,7 +36,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from . import _kernels
+from . import _gas_newton, _kernels
 
 __all__ = [
     "BACKWARD_EULER",
@@ -413,6 +413,20 @@ class Theta:
             return p_new, d_in, inflow, iterations
 
         pn = p_new[nodes]
+        envelope = solver.fresh_envelope(block, self.max_reuse_iterations)
+        if envelope is not None:  # the whole iteration in one numba call (`fluid._gas_newton`)
+            work = pn.copy()
+            status, iterations, f_new = _gas_newton.newton(
+                work, n, vol, fixed, block.ent_ptr, block.ent, block.ent_node, block.cond,
+                block.m_indptr, block.m_indices, block.m_pos, block.m_diag, *envelope,
+                theta * h, gamma, state.eos[2], self.newton_tol, self.max_newton,
+            )  # fmt: skip
+            solver.factorizations += iterations
+            if status == _gas_newton.CONVERGED:
+                return done(work, f_new, iterations)
+            if status == _gas_newton.FAILED:
+                return None
+            block.order = False  # not positive definite: SuperLU, below
         res, r_new, f_new = residual(pn)
         norm = np.linalg.norm(res)
         for iterations in range(1, self.max_newton + 1):
