@@ -15,6 +15,7 @@ import numpy as np
 from numba import njit
 
 from ._envelope import _factor, _solve
+from ._kernels import gas_block_matrix_row
 
 #: Status codes of `newton`.
 CONVERGED, FAILED, NOT_DEFINITE = 0, 1, 2
@@ -72,13 +73,8 @@ def newton(pn, n, vol, fixed, ent_ptr, ent, ent_node, cond, m_indptr, m_indices,
     for iterations in range(1, max_newton + 1):
         # A = diag(V / (gamma p)) + theta h L, the symmetric factor of J = A diag(r)
         for k in range(n):
-            dsum = 0.0
-            for i in range(ent_ptr[k], ent_ptr[k + 1]):
-                c = cond[ent[i]]
-                dsum += c
-                if m_pos[i] >= 0:
-                    data[m_pos[i]] = -scale * c
-            data[m_diag[k]] = scale * dsum + vol[k] / (gamma * pn[k])
+            diagonal_k = vol[k] / (gamma * pn[k])
+            gas_block_matrix_row(k, ent_ptr, ent, cond, m_pos, m_diag, scale, diagonal_k, data)
         if not _factor(m_indptr, m_indices, data, perm, inv, first, env_ptr, env, inv_diag):
             return NOT_DEFINITE, iterations, out
         for k in range(n):

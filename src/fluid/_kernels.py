@@ -490,6 +490,18 @@ def gas_block_outflow(n_rows, ent_ptr, ent, ent_node, cond, phi, out):
         out[k] = s
 
 
+@njit(cache=True, inline="always")
+def gas_block_matrix_row(k, ent_ptr, ent, cond, m_pos, m_diag, scale, diagonal_k, data):
+    """Row ``k`` of `gas_block_matrix` (its diagonal entry ``diagonal_k``)."""
+    dsum = 0.0
+    for i in range(ent_ptr[k], ent_ptr[k + 1]):
+        c = cond[ent[i]]
+        dsum += c
+        if m_pos[i] >= 0:
+            data[m_pos[i]] = -scale * c
+    data[m_diag[k]] = scale * dsum + diagonal_k
+
+
 @njit(cache=True, parallel=True)
 def gas_block_matrix(rows, ent_ptr, ent, cond, m_pos, m_diag, scale, diagonal, data):
     """Data of the block matrix ``diag(diagonal) + scale L`` (see `gas_block`).
@@ -501,13 +513,7 @@ def gas_block_matrix(rows, ent_ptr, ent, cond, m_pos, m_diag, scale, diagonal, d
     the symmetric factor of ``J``.
     """
     for k in prange(rows.shape[0]):
-        dsum = 0.0
-        for i in range(ent_ptr[k], ent_ptr[k + 1]):
-            c = cond[ent[i]]
-            dsum += c
-            if m_pos[i] >= 0:
-                data[m_pos[i]] = -scale * c
-        data[m_diag[k]] = scale * dsum + diagonal[k]
+        gas_block_matrix_row(k, ent_ptr, ent, cond, m_pos, m_diag, scale, diagonal[k], data)
 
 
 @njit(cache=True, parallel=True)
