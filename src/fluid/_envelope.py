@@ -109,11 +109,21 @@ def envelope_cost(a: sp.csr_matrix):
     """
     perm = reverse_cuthill_mckee(a, symmetric_mode=True).astype(np.int64)
     inv = np.empty_like(perm)
-    inv[perm] = np.arange(perm.size)
+    inv[perm] = np.arange(perm.size)  # (`layout`'s, before the envelope is known)
     indptr = np.asarray(a.indptr, dtype=np.int64)
     first = _envelope(indptr, np.asarray(a.indices, dtype=np.int64), perm, inv)
     w = np.arange(perm.size) - first
     return perm, first, float(np.sum(w.astype(np.float64) ** 2))
+
+
+def layout(perm, first):
+    """``(inv, env_ptr)``: the inverse order, and where each row's envelope starts in storage."""
+    n = perm.size
+    inv = np.empty_like(perm)
+    inv[perm] = np.arange(n)
+    env_ptr = np.zeros(n + 1, dtype=np.int64)
+    np.cumsum(np.arange(n) - first + 1, out=env_ptr[1:])
+    return inv, env_ptr
 
 
 def affordable_iterations(factor_flops, factor_entries, matrix_entries, n) -> int:
@@ -138,10 +148,7 @@ class EnvelopeCholesky:
     def __init__(self, a: sp.csr_matrix, order=None):
         perm, first, flops = order if order is not None else envelope_cost(a)
         n = perm.size
-        inv = np.empty_like(perm)
-        inv[perm] = np.arange(n)
-        env_ptr = np.zeros(n + 1, dtype=np.int64)
-        np.cumsum(np.arange(n) - first + 1, out=env_ptr[1:])
+        inv, env_ptr = layout(perm, first)
         env = np.empty(int(env_ptr[-1]))
         inv_diag = np.empty(n)
         indptr = np.asarray(a.indptr, dtype=np.int64)

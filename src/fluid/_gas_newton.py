@@ -15,7 +15,7 @@ import numpy as np
 from numba import njit
 
 from ._envelope import _factor, _solve
-from ._kernels import gas_block_matrix_row
+from ._kernels import GAS, gas_block_matrix_row, gas_block_outflow
 
 #: Status codes of `newton`.
 CONVERGED, FAILED, NOT_DEFINITE = 0, 1, 2
@@ -25,21 +25,13 @@ CONVERGED, FAILED, NOT_DEFINITE = 0, 1, 2
 def _residual(pn, n, vol, fixed, ent_ptr, ent, ent_node, cond, scale, gamma, pref, res, r, out):
     """``res = V r + scale F + fixed`` over the rows at the node pressures ``pn``; its 2-norm.
 
-    ``r`` (all block nodes) and ``out`` (rows: the mass outflow ``F``) are filled on the way.
+    ``r`` (all block nodes) and ``out`` (rows: the mass outflow ``F``) are filled on the way
+    (`_kernels.gas_block_outflow`).
     """
-    g1 = gamma / (gamma + 1.0)
-    m = pn.shape[0]
-    phi = np.empty(m)
-    for a in range(m):
-        r[a] = (pn[a] / pref) ** (1.0 / gamma)
-        phi[a] = g1 * pn[a] * r[a]
+    gas_block_outflow(pn, n, ent_ptr, ent, ent_node, cond, GAS, pref, pref, gamma, r, out)
     s2 = 0.0
     for k in range(n):
-        f = 0.0
-        for i in range(ent_ptr[k], ent_ptr[k + 1]):
-            f += cond[ent[i]] * (phi[k] - phi[ent_node[i]])
-        out[k] = f
-        res[k] = vol[k] * r[k] + scale * f + fixed[k]
+        res[k] = vol[k] * r[k] + scale * out[k] + fixed[k]
         s2 += res[k] * res[k]
     return np.sqrt(s2)
 

@@ -475,18 +475,22 @@ def gas_block(indptr, nbr, cond, state, source):
             m_diag)  # fmt: skip
 
 
-@njit(cache=True, parallel=True)
-def gas_block_outflow(n_rows, ent_ptr, ent, ent_node, cond, phi, out):
-    """``out[k] = F_a = sum_b C_ab (Phi_a - Phi_b)`` of each block row (see `gas_block`).
+@njit(cache=True)
+def gas_block_outflow(pn, n_rows, ent_ptr, ent, ent_node, cond, kind, bulk, pref, gamma, r, out):
+    """Relative densities and mass outflows of a block at its nodes' pressures ``pn``.
 
-    ``phi`` the Kirchhoff potential of the block's ``nodes``; the same sum as `mass_outflow`
-    over the conducting sides only (the others add zero).
+    ``r[a] = r(pn[a])`` for every block node (see `gas_block`) and ``out[k] = F_a =
+    sum_b C_ab (Phi_a - Phi_b)`` for each row: the sum of `mass_outflow` over the conducting
+    sides only (the others add zero). Serial: a block is small.
     """
-    for k in prange(n_rows):
-        phia = phi[k]
+    phi = np.empty(pn.shape[0])
+    for a in range(pn.shape[0]):
+        r[a] = rel_density(pn[a], kind, bulk, pref, gamma)
+        phi[a] = potential(pn[a], r[a], kind, gamma)
+    for k in range(n_rows):
         s = 0.0
         for i in range(ent_ptr[k], ent_ptr[k + 1]):
-            s += cond[ent[i]] * (phia - phi[ent_node[i]])
+            s += cond[ent[i]] * (phi[k] - phi[ent_node[i]])
         out[k] = s
 
 

@@ -47,7 +47,7 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
 from . import _kernels
-from ._envelope import EnvelopeCholesky, affordable_iterations, envelope_cost
+from ._envelope import EnvelopeCholesky, affordable_iterations, envelope_cost, layout
 from .state import FREE, FlowState
 
 #: Largest envelope Cholesky, in multiply-adds per matrix entry (`Solver._factorize_symmetric`).
@@ -75,7 +75,7 @@ class GasBlock:
         self.ent_ptr, self.ent, self.ent_node = ent_ptr, ent, ent_node
         self.m_indptr, self.m_indices, self.m_pos, self.m_diag = m_indptr, m_indices, m_pos, m_diag
         self.topology = state.versions["topology"]
-        self.cond, self._fluid = op.conductance, state.fluid
+        self.cond, self.eos = op.conductance, state.eos
         self.order = None  # the factorisation's ordering, once chosen (`Solver.solve_gas`)
         self._matrix = None
 
@@ -88,14 +88,10 @@ class GasBlock:
 
         ``F`` the net mass outflow [m^3/s at reference density], ``r`` the relative density.
         """
-        gamma = self._fluid.gamma
-        r = self._fluid.relative_density(pn)
-        phi = gamma / (gamma + 1.0) * pn * r  # the Kirchhoff potential (`_kernels.potential`)
         n = self.rows.size
-        out = np.empty(n)
-        with _kernels.serial_below(n):
-            _kernels.gas_block_outflow(n, self.ent_ptr, self.ent, self.ent_node, self.cond,
-                                       phi, out)  # fmt: skip
+        r, out = np.empty(pn.size), np.empty(n)
+        _kernels.gas_block_outflow(pn, n, self.ent_ptr, self.ent, self.ent_node, self.cond,
+                                   *self.eos, r, out)  # fmt: skip
         return out, r[:n]
 
     def matrix_data(self, scale: float, diagonal: np.ndarray) -> np.ndarray:
@@ -375,12 +371,9 @@ class Solver:
             return None
         perm, first, flops = block.order
         n, nnz = block.rows.size, block.m_indices.size
-        env_ptr = np.zeros(n + 1, dtype=np.int64)
-        np.cumsum(np.arange(n) - first + 1, out=env_ptr[1:])
+        inv, env_ptr = layout(perm, first)
         if max_reuse_iterations > 0 and affordable_iterations(flops + nnz, env_ptr[-1], nnz, n):
             return None
-        inv = np.empty_like(perm)
-        inv[perm] = np.arange(n)
         return perm, inv, first, env_ptr
 
     def _factorize_symmetric(self, a: sp.csr_matrix, block: GasBlock):
