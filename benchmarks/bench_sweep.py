@@ -115,22 +115,13 @@ def _cluster_cpu() -> float:
 
 def measure(workers: int, side: int, steps: int) -> dict:
     """One timed sweep on a fresh LocalCluster of ``workers`` processes."""
-    from dask.distributed import Client, LocalCluster
-
     from particle_lattice.coupling import sweep
 
     text = SCENE.format(side=side, steps=steps, every=max(1, steps // 5))
     tasks = sweep.expand(text, [sweep.parse_vary(VARY)], "bench-sweep")
     with tempfile.TemporaryDirectory(prefix="plm-bench-sweep-") as tmp:
         t0 = time.perf_counter()
-        cluster = LocalCluster(
-            n_workers=workers,
-            threads_per_worker=1,
-            processes=True,
-            dashboard_address=None,
-            env={"NUMBA_NUM_THREADS": "1"},
-        )
-        client = Client(cluster)
+        client, cluster = sweep._cluster_client(workers, None, dashboard=False)  # plm's own
         try:
             client.run(_warm, tmp)
             startup = time.perf_counter() - t0

@@ -6,6 +6,9 @@ Tiny scenes (168 disks, 300 steps) on one 2-worker LocalCluster shared by the mo
 import csv
 import io
 import os
+import subprocess
+import sys
+import textwrap
 
 import h5py
 import numpy as np
@@ -61,15 +64,8 @@ VARY = ["material.tensile_strength=2e6,5e6", "boundary.1.velocity=[0.0, -2.0],[0
 
 @pytest.fixture(scope="module")
 def client():
-    distributed = pytest.importorskip("dask.distributed")
-    cluster = distributed.LocalCluster(
-        n_workers=2,
-        threads_per_worker=1,
-        processes=True,
-        dashboard_address=None,
-        env={"NUMBA_NUM_THREADS": "1"},
-    )
-    c = distributed.Client(cluster)
+    pytest.importorskip("dask.distributed")
+    c, cluster = sw._cluster_client(2, None, dashboard=False)  # plm sweep's own cluster
     yield c
     c.close()
     cluster.close()
@@ -215,3 +211,64 @@ def test_a_failing_task_is_recorded_and_the_others_complete(client, tmp_path):
         tasks, str(tmp_path), scheduler=client.scheduler.address, progress=lambda r: None
     )
     assert (again.ran, again.skipped, again.failed) == (1, 1, 1)
+
+
+def test_a_task_runs_on_one_numba_thread_in_sweeps_and_calibrations(client):
+    """Each task sets numba's thread count in the thread that runs it.
+
+    The worker's pool may be larger: a sweep task goes through `numba_threads_set`, a lab test
+    through the calibration's runner.
+    """
+    from particle_lattice.coupling import calibrate
+
+    def threads():
+        import numba
+
+        return numba.get_num_threads()
+
+    assert calibrate._Runner(None, client=client).run([(threads, (), {})] * 2) == [1, 1]
+
+    def in_task():
+        with sw.numba_threads_set(1):
+            return threads()
+
+    assert client.gather([client.submit(in_task, pure=False) for _ in range(2)]) == [1, 1]
+
+
+def test_workers_compile_when_the_main_module_imported_numba_first(tmp_path):
+    """A first compilation in a worker works when plm's main module imported numba.
+
+    A worker process imports the parent's main module before the Dask Nanny sets its ``env``;
+    plm's main module imports particle_lattice (numba, its threads started). A first
+    compilation in the worker (a cold cache on a fresh install) re-reads numba's environment:
+    with NUMBA_NUM_THREADS given to the workers' ``env`` it found another value than at import
+    and raised. A freshly defined function is never in the cache.
+    """
+    pytest.importorskip("dask.distributed")
+    script = tmp_path / "main_like_plm.py"
+    script.write_text(
+        textwrap.dedent("""
+        import particle_lattice  # noqa: F401  (at top level, as the plm console script)
+        from particle_lattice.coupling.sweep import _cluster_client
+
+
+        def compile_fresh(x):
+            import numba
+
+            return numba.njit(lambda v: v + 1)(x)
+
+
+        if __name__ == "__main__":
+            client, cluster = _cluster_client(1, None, dashboard=False)
+            try:
+                print("result", client.submit(compile_fresh, 41, pure=False).result())
+            finally:
+                client.close()
+                cluster.close()
+    """)
+    )
+    env = {k: v for k, v in os.environ.items() if k != "NUMBA_NUM_THREADS"}
+    done = subprocess.run([sys.executable, str(script)], capture_output=True, text=True,
+                          env=env, timeout=300, cwd=tmp_path)  # fmt: skip
+    assert done.returncode == 0, done.stderr[-2000:]
+    assert "result 42" in done.stdout

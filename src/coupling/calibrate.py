@@ -367,6 +367,14 @@ def material_toml(cal: Calibration) -> str:
 # running lab tests on Dask
 
 
+def _on_one_thread(f, args, kwargs):
+    """``f(*args, **kwargs)`` with numba on one thread (a lab test as a Dask task)."""
+    from .sweep import numba_threads_set
+
+    with numba_threads_set(1):
+        return f(*args, **kwargs)
+
+
 class _Runner:
     """Runs lab tests: in this process (``workers = 0``) or as tasks on a Dask cluster."""
 
@@ -383,7 +391,7 @@ class _Runner:
         self.count += len(calls)
         if self.client is None:
             return [f(*a, **kw) for f, a, kw in calls]
-        futures = [self.client.submit(f, *a, pure=False, **kw) for f, a, kw in calls]
+        futures = [self.client.submit(_on_one_thread, f, a, kw, pure=False) for f, a, kw in calls]
         return self.client.gather(futures)
 
     def close(self) -> None:

@@ -27,6 +27,7 @@ Units of the outcome columns as in docs/results.md (SI); wall times [s].
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import dataclasses
 import hashlib
@@ -353,6 +354,26 @@ def _remove_outputs(out_dir: str, task: Task) -> None:
             os.unlink(os.path.join(out_dir, name))
 
 
+@contextlib.contextmanager
+def numba_threads_set(count: int | None):
+    """Set numba to ``count`` threads (at most its pool) in the calling thread, then restore.
+
+    numba's thread count belongs to the calling thread, so a task sets it in the thread that
+    runs it (a Dask worker's executor thread). ``None`` leaves it alone.
+    """
+    if count is None:
+        yield
+        return
+    import numba
+
+    previous = numba.get_num_threads()
+    numba.set_num_threads(min(count, numba.config.NUMBA_NUM_THREADS))
+    try:
+        yield
+    finally:
+        numba.set_num_threads(previous)
+
+
 def run_task(task: Task, out_dir: str, numba_threads: int | None = 1) -> TaskRecord:
     """Run one task into ``out_dir`` as ``plm run --no-plots`` would; never raises on a failure.
 
@@ -377,25 +398,15 @@ def run_task(task: Task, out_dir: str, numba_threads: int | None = 1) -> TaskRec
     wall = time.perf_counter()
     run_s = math.nan
     status, error = "failed", ""
-    previous = None
     try:
-        if numba_threads is not None:
-            import numba
-
-            previous = numba.get_num_threads()
-            numba.set_num_threads(min(numba_threads, numba.config.NUMBA_NUM_THREADS))
-        _remove_outputs(out_dir, task)
-        scene = sc.parse_scene(task.scene_text, task.name)
-        run = runner.SceneRun(scene, task.scene_text, _result_path(out_dir, task))
-        result = run.run()
+        with numba_threads_set(numba_threads):
+            _remove_outputs(out_dir, task)
+            scene = sc.parse_scene(task.scene_text, task.name)
+            run = runner.SceneRun(scene, task.scene_text, _result_path(out_dir, task))
+            result = run.run()
         status, run_s = result.status, result.wall_s
     except Exception as exc:  # noqa: BLE001 - a failed task is recorded, the others go on
         error = f"{type(exc).__name__}: {exc}"
-    finally:
-        if previous is not None:
-            import numba
-
-            numba.set_num_threads(previous)
     record = TaskRecord(
         task.name, task.values, status, error, time.perf_counter() - wall, run_s, False
     )
@@ -546,12 +557,16 @@ def _cluster_client(workers: int | None, scheduler: str | None, dashboard: bool)
     if scheduler is not None:
         return Client(scheduler), None
     n = workers or os.cpu_count() or 1
+    # No NUMBA_NUM_THREADS in the workers' environment: a worker process imports the parent's
+    # main module (plm's imports particle_lattice, and so numba) before the Nanny applies its
+    # ``env``, so numba would start its pool at the default size and then, at its first
+    # compilation there (a cold cache), read the other value and refuse to go on. Each task
+    # sets one thread itself (`numba_threads_set`).
     cluster = LocalCluster(
         n_workers=n,
         threads_per_worker=1,
         processes=True,
         dashboard_address=":0" if dashboard else None,
-        env={"NUMBA_NUM_THREADS": "1"},
     )
     return Client(cluster), cluster
 
