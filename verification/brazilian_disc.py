@@ -26,8 +26,8 @@ failure agree within 10 %; in the full size, halving the rate at D = 20 (report)
 Known limit: the disc's strength scatters from one packing to the next (2.4-5.2 MPa at D = 30
 over seeds 0-2, docs/calibration.md): a calibration averages several discs.
 
-Expected runtime: small about 5-10 s (D = 20 only), full about 3 min on the 2-core machine
-(D = 20, 30, 40; a load rate check at D = 20 with half the rate; plots of the load curves and
+Expected runtime: small about 5-10 s (D = 20 only), full about 30 s on the 2-core machine
+(25 s of lab tests on 2026-12-17, quiet; D = 20, 30, 40; a load rate check at D = 20 with half the rate; plots of the load curves and
 crack maps).
 """
 

@@ -21,8 +21,8 @@ curve, the stress at first yield and the peak strength are reported (the regular
 first by its horizontal bonds, stretched by the Poisson expansion; the columns left carry load
 much further). The test stops when the stress has fallen below half its peak.
 
-Expected runtime: small about 3 s (10 x 20 disks), full about 4 min (20 x 40 and 30 x 60,
-stress-strain plot).
+Expected runtime: small about 3 s (10 x 20 disks), full about 45 s (20 x 40 and 30 x 60:
+16 s and 26 s on 2026-12-17, quiet; stress-strain plot).
 """
 
 from __future__ import annotations
