@@ -44,6 +44,7 @@ __all__ = [
     "MAX_SUBSTEPS",
     "MIN_STEP_SPACINGS",
     "NEWTON_FORCING",
+    "NEWTON_FORCING_MAX",
     "Diagonal",
     "Explicit",
     "Theta",
@@ -51,9 +52,23 @@ __all__ = [
 ]
 
 #: Gas Newton: each linear system ``J d = -R`` solved with a reused factorisation stops when
-#: ``||J d + R||_2 <= NEWTON_FORCING ||R||_2`` (inexact Newton; the stopping test of the
-#: Newton iteration itself is unchanged).
+#: ``||J d + R||_2 <= eta ||R||_2`` (inexact Newton; the stopping test of the Newton iteration
+#: itself is unchanged). ``eta`` follows Eisenstat and Walker's second choice,
+#: ``eta_k = 0.9 (||R_k|| / ||R_k-1||)^2`` (safeguarded by ``0.9 eta_k-1^2`` while that is
+#: above 0.1), kept in [`NEWTON_FORCING`, `NEWTON_FORCING_MAX`] and starting at the largest:
+#: far from the solution a loose solve moves the iterate as far as an exact one, and the
+#: forcing tightens as the residual falls (docs/fluid.md).
 NEWTON_FORCING = 1e-6
+NEWTON_FORCING_MAX = 0.1
+
+
+def next_forcing(eta: float, norm_new: float, norm_old: float) -> float:
+    """The next inexact-Newton forcing term (`NEWTON_FORCING`: Eisenstat-Walker, choice 2)."""
+    eta_new = 0.9 * (norm_new / norm_old) ** 2 if norm_old > 0.0 else NEWTON_FORCING
+    if 0.9 * eta * eta > 0.1:  # the safeguard against a too sudden tightening
+        eta_new = max(eta_new, 0.9 * eta * eta)
+    return min(NEWTON_FORCING_MAX, max(NEWTON_FORCING, eta_new))
+
 
 #: Default bound on the substeps of one `DarcyFlow.advance` call (every scheme).
 MAX_SUBSTEPS = 100_000
@@ -381,8 +396,9 @@ class Theta:
         The unknowns are the free nodes with a conducting side or an inflow (`_solver.GasBlock`);
         every other free node keeps its pressure exactly. Each Newton system is solved by
         `fluid._solver.Solver.solve_gas` (kept factors precondition conjugate gradients, to
-        `NEWTON_FORCING`); the iteration stops, as with exact solves, when every relative
-        update is below ``newton_tol`` or the residual is at its round-off floor. Returns
+        the forcing term of `next_forcing`); the iteration stops, as with exact solves, when
+        every relative update is below ``newton_tol`` or the residual is at its round-off
+        floor. Returns
         ``(p_new, dirichlet_inflow, inflow, iterations)`` or None if it fails.
         """
         theta = self.theta
@@ -429,14 +445,13 @@ class Theta:
             block.order = False  # not positive definite: SuperLU, below
         res, r_new, f_new = residual(pn)
         norm = np.linalg.norm(res)
+        forcing = NEWTON_FORCING_MAX
         for iterations in range(1, self.max_newton + 1):
             x = pn[:n]
             # J = A R with A = diag(V r'/r) + theta h L symmetric (r'/r = 1/(gamma p)): solve
             # A y = -res, then the update is y / r
             data = block.matrix_data(theta * h, vol / (gamma * x))
-            y = solver.solve_gas(
-                block, h, theta, data, -res, self.max_reuse_iterations, NEWTON_FORCING
-            )
+            y = solver.solve_gas(block, h, theta, data, -res, self.max_reuse_iterations, forcing)
             delta = y / r_new
             # every iterate stays above a tenth of the current one, node by node (a global
             # shrink would let one node draining towards zero stall the whole front)
@@ -456,6 +471,7 @@ class Theta:
                     return None
                 # no descent left below the round-off of the residual: converged
                 return done(pn, f_new, iterations)
+            forcing = next_forcing(forcing, norm_t, norm)
             pn, res, r_new, f_new, norm = trial, res_t, r_t, f_t, norm_t
             step = np.max(np.abs(trial[:n] - x) / x)
             floor = 1e-14 * float(np.max(vol * r_new))
