@@ -30,9 +30,9 @@ radius 0.01 m, thickness 0.02 m):
 
 Expected runtime (2-core machine, numba cache warm): small (cells of 8 and 12 mean
 diameters, 2 seeds, with the walled patch at the same sizes; the strength paths) about
-10 s; full (10, 20, 40, 80 mean diameters, 5 seeds) about half an hour (an estimate: 10, 20
-and 40 diameters with the full strength paths took 8 minutes on the loaded machine, and a
-cell of twice the side costs about 8 times as much).
+10 s; full (10, 20, 40, 80 mean diameters, 5 seeds) about 3 minutes (2 min 45 s on
+2026-12-17, quiet: 75 s for the five periodic cells of 80 diameters, 30 s for their walled
+patches, 29 s for the strength paths).
 """
 
 from __future__ import annotations
