@@ -24,15 +24,15 @@ radius 0.01 m, thickness 0.02 m):
    breakable bonds (tensile force ``f_T = 1e-4 Kn 2 r_mean``, cohesion ``2 f_T``, friction
    30 deg) and contacts:
    `solid.strain_test` in uniaxial stress along x, ``sigma_yy`` held at zero by the servo on
-   the cell, in tension and in compression, at a strain of 4e-8 per step (small) or at 2e-8
-   and 1e-8 per step (full: the quasi-static check); the peak stress and the strain at the
-   peak. Report only.
+   the cell, in tension and in compression, at a strain of 4e-8 per step (small) or at 1e-8
+   and 5e-9 per step (full: the quasi-static check; at 2e-8 the compression peak was 3 %
+   above the half rate's); the peak stress and the strain at the peak. Report only.
 
 Expected runtime (2-core machine, numba cache warm): small (cells of 8 and 12 mean
 diameters, 2 seeds, with the walled patch at the same sizes; the strength paths) about
-10 s; full (10, 20, 40, 80 mean diameters, 5 seeds) about 3 minutes (2 min 45 s on
-2026-12-17, quiet: 75 s for the five periodic cells of 80 diameters, 30 s for their walled
-patches, 29 s for the strength paths).
+10 s; full (10, 20, 40, 80 mean diameters, 5 seeds) about 3 minutes (3 min 14 s on 2026-12-17,
+quiet: 75 s for the five periodic cells of 80 diameters, 30 s for their walled patches, 53 s
+for the strength paths).
 """
 
 from __future__ import annotations
@@ -64,7 +64,7 @@ DAMPING = 0.7
 STRENGTH_SIDE = {"small": 12, "full": 16}  # mean diameters
 # (strain per step, final tensile strain, final compressive strain) [-]; full runs repeat the
 # test at half the rate (the quasi-static check)
-STRENGTH_PATH = {"small": ((4e-8,), 2e-4, 1e-3), "full": ((2e-8, 1e-8), 4e-4, 3e-3)}
+STRENGTH_PATH = {"small": ((4e-8,), 2e-4, 1e-3), "full": ((1e-8, 5e-9), 4e-4, 3e-3)}
 SERVO_STIFFNESS = 3e10  # [Pa], about c11 of the random packings
 
 
