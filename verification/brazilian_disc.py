@@ -27,8 +27,8 @@ Known limit: the disc's strength scatters from one packing to the next (2.4-5.2 
 over seeds 0-2, docs/calibration.md): a calibration averages several discs.
 
 Expected runtime: small about 5-10 s (D = 20 only), full about 30 s on the 2-core machine
-(25 s of lab tests on 2026-12-17, quiet; D = 20, 30, 40; a load rate check at D = 20 with half the rate; plots of the load curves and
-crack maps).
+(25 s of lab tests on 2026-12-17, quiet; D = 20, 30, 40; a load rate check at D = 20 with
+half the rate; plots of the load curves and crack maps).
 """
 
 from __future__ import annotations
