@@ -63,7 +63,11 @@ NEWTON_FORCING_MAX = 0.1
 
 
 def next_forcing(eta: float, norm_new: float, norm_old: float) -> float:
-    """The next inexact-Newton forcing term (`NEWTON_FORCING`: Eisenstat-Walker, choice 2)."""
+    """The forcing after a Newton step took the residual norm from ``norm_old`` to ``norm_new``.
+
+    Eisenstat and Walker's second choice with its safeguard (see `NEWTON_FORCING`), in
+    [`NEWTON_FORCING`, `NEWTON_FORCING_MAX`]; ``eta`` is the forcing of the step just taken.
+    """
     eta_new = 0.9 * (norm_new / norm_old) ** 2 if norm_old > 0.0 else NEWTON_FORCING
     if 0.9 * eta * eta > 0.1:  # the safeguard against a too sudden tightening
         eta_new = max(eta_new, 0.9 * eta * eta)
@@ -398,8 +402,7 @@ class Theta:
         `fluid._solver.Solver.solve_gas` (kept factors precondition conjugate gradients, to
         the forcing term of `next_forcing`); the iteration stops, as with exact solves, when
         every relative update is below ``newton_tol`` or the residual is at its round-off
-        floor. Returns
-        ``(p_new, dirichlet_inflow, inflow, iterations)`` or None if it fails.
+        floor. Returns ``(p_new, dirichlet_inflow, inflow, iterations)`` or None if it fails.
         """
         theta = self.theta
         gamma = state.eos[3]
