@@ -155,17 +155,12 @@ def test_max_reuse_iterations_is_validated():
         Theta(max_reuse_iterations=2.5)
 
 
-@given(
-    eta=st.floats(NEWTON_FORCING, NEWTON_FORCING_MAX),
-    ratio=st.floats(0.0, 10.0),
-    norm=st.floats(1e-30, 1e30),
-)
-def test_forcing_stays_in_its_bounds_and_tightens_with_the_residual(eta, ratio, norm):
-    """Eisenstat-Walker's second choice: 0.9 (||R_k|| / ||R_k-1||)^2, safeguarded, clipped."""
-    new = next_forcing(eta, ratio * norm, norm)
+@given(ratio=st.floats(0.0, 10.0), norm=st.floats(1e-30, 1e30))
+def test_forcing_stays_in_its_bounds_and_tightens_with_the_residual(ratio, norm):
+    """Eisenstat-Walker's second choice: 0.9 (||R_k|| / ||R_k-1||)^2, clipped to its bounds."""
+    new = next_forcing(ratio * norm, norm)
     assert NEWTON_FORCING <= new <= NEWTON_FORCING_MAX
-    raw = 0.9 * (ratio * norm / norm) ** 2
-    if 0.9 * eta * eta <= 0.1:  # no safeguard: the clipped quadratic law
-        assert new == pytest.approx(min(NEWTON_FORCING_MAX, max(NEWTON_FORCING, raw)), rel=1e-12)
+    raw = 0.9 * ratio**2
+    assert new == pytest.approx(min(NEWTON_FORCING_MAX, max(NEWTON_FORCING, raw)), rel=1e-12)
     # a smaller residual never asks for a looser solve
-    assert next_forcing(eta, 0.5 * ratio * norm, norm) <= new
+    assert next_forcing(0.5 * ratio * norm, norm) <= new

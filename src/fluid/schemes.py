@@ -54,24 +54,23 @@ __all__ = [
 #: Gas Newton: each linear system ``J d = -R`` solved with a reused factorisation stops when
 #: ``||J d + R||_2 <= eta ||R||_2`` (inexact Newton; the stopping test of the Newton iteration
 #: itself is unchanged). ``eta`` follows Eisenstat and Walker's second choice,
-#: ``eta_k = 0.9 (||R_k|| / ||R_k-1||)^2`` (safeguarded by ``0.9 eta_k-1^2`` while that is
-#: above 0.1), kept in [`NEWTON_FORCING`, `NEWTON_FORCING_MAX`] and starting at the largest:
-#: far from the solution a loose solve moves the iterate as far as an exact one, and the
-#: forcing tightens as the residual falls (docs/fluid.md).
+#: ``eta_k = 0.9 (||R_k|| / ||R_k-1||)^2``, kept in [`NEWTON_FORCING`, `NEWTON_FORCING_MAX`]
+#: and starting at the largest: far from the solution a loose solve moves the iterate as far as
+#: an exact one, and the forcing tightens as the residual falls (docs/fluid.md). Their
+#: safeguard against a sudden tightening, ``max(eta_k, 0.9 eta_k-1^2)`` while ``0.9 eta_k-1^2
+#: > 0.1``, never acts below a cap of 0.1 and is left out.
 NEWTON_FORCING = 1e-6
 NEWTON_FORCING_MAX = 0.1
 
 
-def next_forcing(eta: float, norm_new: float, norm_old: float) -> float:
+def next_forcing(norm_new: float, norm_old: float) -> float:
     """The forcing after a Newton step took the residual norm from ``norm_old`` to ``norm_new``.
 
-    Eisenstat and Walker's second choice with its safeguard (see `NEWTON_FORCING`), in
-    [`NEWTON_FORCING`, `NEWTON_FORCING_MAX`]; ``eta`` is the forcing of the step just taken.
+    Eisenstat and Walker's second choice (see `NEWTON_FORCING`), in [`NEWTON_FORCING`,
+    `NEWTON_FORCING_MAX`].
     """
-    eta_new = 0.9 * (norm_new / norm_old) ** 2 if norm_old > 0.0 else NEWTON_FORCING
-    if 0.9 * eta * eta > 0.1:  # the safeguard against a too sudden tightening
-        eta_new = max(eta_new, 0.9 * eta * eta)
-    return min(NEWTON_FORCING_MAX, max(NEWTON_FORCING, eta_new))
+    eta = 0.9 * (norm_new / norm_old) ** 2 if norm_old > 0.0 else NEWTON_FORCING
+    return min(NEWTON_FORCING_MAX, max(NEWTON_FORCING, eta))
 
 
 #: Default bound on the substeps of one `DarcyFlow.advance` call (every scheme).
@@ -474,7 +473,7 @@ class Theta:
                     return None
                 # no descent left below the round-off of the residual: converged
                 return done(pn, f_new, iterations)
-            forcing = next_forcing(forcing, norm_t, norm)
+            forcing = next_forcing(norm_t, norm)
             pn, res, r_new, f_new, norm = trial, res_t, r_t, f_t, norm_t
             step = np.max(np.abs(trial[:n] - x) / x)
             floor = 1e-14 * float(np.max(vol * r_new))
