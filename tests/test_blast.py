@@ -174,6 +174,40 @@ def test_hole_damage_counts_cracks_and_the_crushed_zone():
     assert d.crack_length == pytest.approx(5 * a, abs=h)
 
 
+@pytest.mark.parametrize("angle", [0.0, 30.0, -90.0])
+def test_hole_damage_of_a_slot_measures_from_its_axis(angle):
+    # a slot of length 4a and half-width a along `angle`: every bond broken within 2a of the
+    # charge column, and six cracks to 6a from it: two along the axis beyond the ends, four
+    # across it at t = +-a (two on each side)
+    a, h, length = 0.05, 0.005, 0.2
+    u = np.array([math.cos(math.radians(angle)), math.sin(math.radians(angle))])
+    n = np.array([-u[1], u[0]])
+    g = np.arange(-0.6, 0.6, h / 2)
+    t, q = (m.ravel() for m in np.meshgrid(g, g))
+    rho = np.hypot(np.clip(np.abs(t) - 0.5 * length, 0.0, None), q)
+    keep = rho >= a
+    t, q, rho = t[keep], q[keep], rho[keep]
+    crack = ((np.abs(q) < h) & (np.abs(t) > 0.5 * length)) | (
+        (np.abs(np.abs(t) - a) < h) & (np.abs(q) > 0.0)
+    )
+    broken = (rho < 2 * a) | (crack & (rho < 6 * a))
+    centre = np.array([0.3, -0.1])
+    x = centre + t[:, None] * u + q[:, None] * n
+    idx = np.arange(x.shape[0])
+    d = bl.hole_damage(x, idx, idx, broken, centre, a, 2 * h, length=length, angle=angle)
+    assert d.crushed_radius == pytest.approx(2 * a, abs=2 * h)
+    counts = dict(zip(np.round(d.radii / a, 2), d.crack_count, strict=True))
+    assert counts[3.0] == 6
+    assert counts[4.0] == 6
+    assert counts[8.0] == 0
+    assert d.crack_length == pytest.approx(5 * a, abs=h)
+    # the same bonds read as a circle around the centre see no ring of the slot
+    circle = bl.hole_damage(x, idx, idx, broken, centre, a, 2 * h)
+    assert circle.crushed_radius > d.crushed_radius
+    with pytest.raises(ValueError, match="length must be finite and >= 0"):
+        bl.hole_damage(x, idx, idx, broken, centre, a, 2 * h, length=-1.0)
+
+
 def test_crushed_zone_relations():
     # Kanchibotla: r0 sqrt(P / UCS); P = 1.6 GPa, UCS = 160 MPa -> sqrt(10)
     assert bl.crushed_zone_radius_kanchibotla(0.05, 1.6e9, 1.6e8) == pytest.approx(

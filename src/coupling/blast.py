@@ -617,12 +617,17 @@ class HoleDamage:
 
 
 def hole_damage(
-    position, bonds_i, bonds_j, broken, centre, hole_radius: float, spacing: float, radii=None
-) -> HoleDamage:
-    """Crushed-zone radius and radial cracks around one hole (see `HoleDamage`).
+    position, bonds_i, bonds_j, broken, centre, hole_radius: float, spacing: float, radii=None,
+    *, length: float = 0.0, angle: float = 0.0,
+) -> HoleDamage:  # fmt: skip
+    """Crushed zone and radial cracks around one hole (see `HoleDamage`).
 
-    The rings are circles around ``centre``: for a circular hole (a slot's damage is read
-    from the figures of its run, not from these rings).
+    The rings are the curves at a fixed distance from the hole's axis: circles around
+    ``centre`` for a circular hole, stadiums around a slot's charge column (``length`` [m]
+    along ``angle`` [deg] from +x, as the scene's ``[[blastholes]]``; ``hole_radius`` its
+    half-width). Distances ("radii") are from the axis, so a slot's ``crushed_radius`` is the
+    half-width of its crushed zone; positions along a ring are arc lengths, and two broken
+    bonds belong to one crack when they are closer than two spacings along it.
 
     Parameters
     ----------
@@ -630,12 +635,39 @@ def hole_damage(
     centre : (2,) [m]; hole_radius, spacing : [m]
     radii : array_like or None
         Ring radii [m] for the crack counts (default 1.5, 2, 3, 4, 6, 8 hole radii).
+    length, angle : float
+        A slot's charge-column length [m] (0: a circle) and direction [deg].
     """
+    if not (math.isfinite(length) and length >= 0.0):
+        raise ValueError(f"hole_damage: length must be finite and >= 0 [m], got {length!r}")
     x = np.asarray(position, dtype=float)
     c = np.asarray(centre, dtype=float)
     mid = 0.5 * (x[bonds_i] + x[bonds_j]) - c
-    rho = np.hypot(mid[:, 0], mid[:, 1])
-    phi = np.arctan2(mid[:, 1], mid[:, 0])
+    if length == 0.0:  # a circle: distance and angle from the centre
+        rho = np.hypot(mid[:, 0], mid[:, 1])
+        phi = np.arctan2(mid[:, 1], mid[:, 0])
+
+        def along(sel, r):  # arc length on the ring of radius r, and its perimeter
+            return r * phi[sel], 2.0 * np.pi * r
+    else:
+        u = np.array([math.cos(math.radians(angle)), math.sin(math.radians(angle))])
+        t, q = mid @ u, mid @ np.array([-u[1], u[0]])
+        half = 0.5 * length
+        beyond = np.clip(np.abs(t) - half, 0.0, None)  # along the axis past the column's end
+        rho = np.hypot(beyond, q)
+        # around the stadium: the +q side (t from -half to half), the cap at +half, the -q
+        # side back, the cap at -half; the caps' arcs measured from the side they leave
+        cap = np.arctan2(beyond, np.abs(q))  # 0 beside the column, pi/2 on its axis
+        cap_plus = np.where(q >= 0.0, cap, np.pi - cap)  # from the +q side at t = +half
+        cap_minus = np.where(q < 0.0, cap, np.pi - cap)  # from the -q side at t = -half
+
+        def along(sel, r):
+            ts = np.clip(t[sel], -half, half)
+            s = np.where(q[sel] >= 0.0, ts + half, length + np.pi * r + (half - ts))
+            s = np.where(t[sel] > half, length + r * cap_plus[sel], s)
+            s = np.where(t[sel] < -half, 2.0 * length + np.pi * r + r * cap_minus[sel], s)
+            return s, 2.0 * (length + np.pi * r)
+
     broken = np.asarray(broken, dtype=bool)
     # crushed zone: rings outwards from the wall while at least half their bonds are broken
     crushed = hole_radius
@@ -654,11 +686,12 @@ def hole_damage(
         sel = broken & (rho >= r) & (rho < r + spacing)
         if not np.any(sel):
             continue
-        a = np.sort(phi[sel])
-        gaps = np.diff(np.concatenate([a, [a[0] + 2 * np.pi]]))
-        counts[k] = max(1, int(np.count_nonzero(gaps * r > 2.0 * spacing)))
-    length = float(rho[broken].max() - hole_radius) if np.any(broken) else 0.0
-    return HoleDamage(float(crushed), counts, radii, max(length, 0.0))
+        s, perimeter = along(sel, r)
+        a = np.sort(s)
+        gaps = np.diff(np.concatenate([a, [a[0] + perimeter]]))
+        counts[k] = max(1, int(np.count_nonzero(gaps > 2.0 * spacing)))
+    length_out = float(rho[broken].max() - hole_radius) if np.any(broken) else 0.0
+    return HoleDamage(float(crushed), counts, radii, max(length_out, 0.0))
 
 
 def crushed_zone_radius_kanchibotla(hole_radius: float, hole_pressure: float, ucs: float) -> float:
@@ -715,15 +748,17 @@ def burden_motion(position, velocity, mass, in_burden, face_normal) -> BurdenMot
     return BurdenMotion(float(np.sum(m * v) / m.sum()), p90, float(v.max()), float(m.sum()))
 
 
-def damage_history(results, centre, hole_radius: float, spacing: float, radii=None) -> dict:
+def damage_history(
+    results, centre, hole_radius: float, spacing: float, radii=None, *, length=0.0, angle=0.0
+) -> dict:
     """`hole_damage` at every frame of a result file: the cracks around a hole against time.
 
     Parameters
     ----------
     results : coupling.ResultFile
         An open result file whose frames hold the bonds (``output.fields`` with ``bonds``).
-    centre, hole_radius, spacing, radii
-        As for `hole_damage` [m].
+    centre, hole_radius, spacing, radii, length, angle
+        As for `hole_damage` [m], [deg].
 
     Returns
     -------
@@ -744,6 +779,8 @@ def damage_history(results, centre, hole_radius: float, spacing: float, radii=No
             hole_radius,
             spacing,
             radii,
+            length=length,
+            angle=angle,
         )
         rows.append((f["time"], d))
     if not rows:
