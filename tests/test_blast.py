@@ -166,10 +166,15 @@ def test_hole_damage_counts_cracks_and_the_crushed_zone():
     idx = np.arange(n)
     # each point is a bond of zero length (i = j): its midpoint is the point
     d = bl.hole_damage(x, idx, idx, np.asarray(broken), (0.0, 0.0), a, 2 * h)
+    _assert_damage(d, a, h, cracks=4)
+
+
+def _assert_damage(d, a, h, cracks):
+    """The synthetic patterns of the two tests: crushed to 2a, ``cracks`` cracks to 6a."""
     assert d.crushed_radius == pytest.approx(2 * a, abs=2 * h)
     counts = dict(zip(np.round(d.radii / a, 2), d.crack_count, strict=True))
-    assert counts[3.0] == 4
-    assert counts[4.0] == 4
+    assert counts[3.0] == cracks
+    assert counts[4.0] == cracks
     assert counts[8.0] == 0
     assert d.crack_length == pytest.approx(5 * a, abs=h)
 
@@ -195,12 +200,7 @@ def test_hole_damage_of_a_slot_measures_from_its_axis(angle):
     x = centre + t[:, None] * u + q[:, None] * n
     idx = np.arange(x.shape[0])
     d = bl.hole_damage(x, idx, idx, broken, centre, a, 2 * h, length=length, angle=angle)
-    assert d.crushed_radius == pytest.approx(2 * a, abs=2 * h)
-    counts = dict(zip(np.round(d.radii / a, 2), d.crack_count, strict=True))
-    assert counts[3.0] == 6
-    assert counts[4.0] == 6
-    assert counts[8.0] == 0
-    assert d.crack_length == pytest.approx(5 * a, abs=h)
+    _assert_damage(d, a, h, cracks=6)
     # the same bonds read as a circle around the centre see no ring of the slot
     circle = bl.hole_damage(x, idx, idx, broken, centre, a, 2 * h)
     assert circle.crushed_radius > d.crushed_radius
