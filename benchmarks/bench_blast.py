@@ -12,14 +12,18 @@ for two loadings:
   ``gas_into_cracks = true``, vented at the free face), with the implicit gas scheme.
 
 For each, the scene is built and run for ``WARM_MS`` of blast (the first holes fire and crack
-the rock), then timed over ``TIMED_MS`` more: ``blast_step`` is one `coupling.Simulation`
-step (solid step, exchange, fluid step) with ``fluid_share`` (the fluid's own step) and
+the rock), then timed over ``TIMED_MS`` more; the gas loading also from ``LATE_WARM_MS``,
+when its block has grown from the cracks into two-dimensional crushed zones (about 3,500
+nodes at 0.3 ms, 10,000 at 0.5 ms on the coarse size) and costs several times more.
+``blast_step`` is one `coupling.Simulation` step (solid step, exchange, fluid step) with
+``fluid_share`` (the fluid's own step) and
 ``exchange_share`` (everything that is not the solid step) of it, and
 ``factorizations_per_ms`` (sparse factorisations of the implicit scheme per millisecond of
 blast). Then ``dry_step``: `solid.LatticeModel.step` of the same model over the same number of
 steps right after, the pressure forces held (the dry step of the same packing and state).
 
-Record fields: ``kernel``, ``size``, ``loading``, ``n_particles``, ``threads``, ``steps``,
+Record fields: ``kernel``, ``size``, ``loading``, ``from_ms`` (the start of the timed window
+[ms of blast]), ``n_particles``, ``threads``, ``steps``,
 ``step_s`` [s], ``particle_steps_per_s``, ``fluid_share``, ``exchange_share``,
 ``factorizations_per_ms``, ``ratio_to_dry``, ``load_1min``, ``other_cpu``.
 
@@ -44,6 +48,7 @@ from particle_lattice.coupling.sweep import _dump_toml
 from .bench_solid import _busy_seconds, _load_1min
 
 WARM_MS, TIMED_MS = 0.3, 0.3
+LATE_WARM_MS = 0.6
 TARGET_RATIO = 3.0
 
 
@@ -57,8 +62,8 @@ def _scene(size: str, loading: str):
     return coupling.parse_scene(_dump_toml(data))
 
 
-def measure(size: str, loading: str, threads: int) -> list[dict]:
-    """The blast step and the dry step of one configuration."""
+def measure(size: str, loading: str, threads: int, warm_ms: float = WARM_MS) -> list[dict]:
+    """The blast step and the dry step of one configuration, timed from ``warm_ms``."""
     numba.set_num_threads(threads)
     scene = _scene(size, loading)
     built = coupling.build_scene(scene)
@@ -66,7 +71,7 @@ def measure(size: str, loading: str, threads: int) -> list[dict]:
     sim.auto_time_step(scene.run.safety)
     model, link = sim.model, sim.link
     dt = model.time_step
-    sim.run(until=WARM_MS * 1e-3)
+    sim.run(until=warm_ms * 1e-3)
     steps = max(4, int(round(TIMED_MS * 1e-3 / dt)))
     t_before = dict(link.timings)
     fact0 = link.flow.factorizations
@@ -83,7 +88,8 @@ def measure(size: str, loading: str, threads: int) -> list[dict]:
     w1 = time.perf_counter()
     model.step(steps)
     dry = time.perf_counter() - w1
-    base = {"size": size, "loading": loading, "n_particles": n, "threads": threads,
+    base = {"size": size, "loading": loading, "from_ms": warm_ms, "n_particles": n,
+            "threads": threads,
             "steps": steps, "load_1min": _load_1min(), "other_cpu": other}  # fmt: skip
     return [
         dict(
@@ -102,7 +108,7 @@ def measure(size: str, loading: str, threads: int) -> list[dict]:
 
 def format_table(records: list[dict]) -> str:
     """Fixed-width table of the records."""
-    head = (f"{'kernel':<11} {'size':<6} {'load':<5} {'n':>7} {'thr':>3} {'steps':>5} "
+    head = (f"{'kernel':<11} {'size':<6} {'load':<5} {'from':>4} {'n':>7} {'thr':>3} {'steps':>5} "
             f"{'step_s':>10} {'pst/s':>9} {'fluid%':>6} {'exch%':>6} {'fact/ms':>8} "
             f"{'x dry':>6} {'load':>5} {'other':>5}")  # fmt: skip
     lines = [head, "-" * len(head)]
@@ -112,7 +118,8 @@ def format_table(records: list[dict]) -> str:
         fa = f"{r['factorizations_per_ms']:.1f}" if "factorizations_per_ms" in r else ""
         ra = f"{r['ratio_to_dry']:.2f}" if "ratio_to_dry" in r else ""
         lines.append(
-            f"{r['kernel']:<11} {r['size']:<6} {r['loading']:<5} {r['n_particles']:>7d} "
+            f"{r['kernel']:<11} {r['size']:<6} {r['loading']:<5} {r['from_ms']:>4.1f} "
+            f"{r['n_particles']:>7d} "
             f"{r['threads']:>3d} {r['steps']:>5d} {r['step_s']:>10.3e} "
             f"{r['particle_steps_per_s']:>9.3g} {fl:>6} {ex:>6} {fa:>8} {ra:>6} "
             f"{r['load_1min']:>5.2f} {r['other_cpu']:>5.2f}"
@@ -130,14 +137,17 @@ def run(quick: bool = False, threads: list[int] | None = None) -> list[dict]:
     try:
         for size in sizes:
             # the gas loading at the fine size (about 300,000 disks) takes minutes per step
-            for loading in ("wall", "gas") if size == "coarse" else ("wall",):
+            cases = [("wall", WARM_MS)]
+            if size == "coarse":
+                cases += [("gas", WARM_MS), ("gas", LATE_WARM_MS)]
+            for loading, warm in cases:
                 for thr in counts:
-                    recs = measure(size, loading, thr)
+                    recs = measure(size, loading, thr, warm)
                     records.extend(recs)
                     r = recs[0]
                     print(
-                        f"bench_blast: {size} {loading} threads={thr}: {r['step_s']:.3e} "
-                        f"s/step, {r['ratio_to_dry']:.2f} x dry",
+                        f"bench_blast: {size} {loading} from {warm} ms threads={thr}: "
+                        f"{r['step_s']:.3e} s/step, {r['ratio_to_dry']:.2f} x dry",
                         file=sys.stderr,
                         flush=True,
                     )
@@ -148,8 +158,9 @@ def run(quick: bool = False, threads: list[int] | None = None) -> list[dict]:
         if r["kernel"] == "blast_step" and r["threads"] == max(counts):
             ok = r["ratio_to_dry"] <= TARGET_RATIO
             print(
-                f"target blast step <= {TARGET_RATIO} x dry ({r['size']} {r['loading']} "
-                f"thr={r['threads']}): {r['ratio_to_dry']:.2f} {'PASS' if ok else 'MISS'}"
+                f"target blast step <= {TARGET_RATIO} x dry ({r['size']} {r['loading']} from "
+                f"{r['from_ms']} ms thr={r['threads']}): {r['ratio_to_dry']:.2f} "
+                f"{'PASS' if ok else 'MISS'}"
             )
     return records
 
