@@ -81,6 +81,12 @@ ELASTIC_STRAIN = 1e-3
 #: by at most this fraction (docs/calibration.md).
 QUASI_STATIC_TOLERANCE = 0.02
 
+
+def _quasi_static(change: float) -> bool:
+    """Whether a peak's relative change at half the loading rate is within the tolerance."""
+    return abs(change) <= QUASI_STATIC_TOLERANCE
+
+
 # ---------------------------------------------------------------------------------------------
 # the targets file
 
@@ -311,8 +317,8 @@ class Calibration:
     rate_changes: dict = field(default_factory=dict)
 
     def quasi_static(self) -> bool:
-        """Whether halving the loading rate changed each verified peak by at most 2 %."""
-        return all(abs(v) <= QUASI_STATIC_TOLERANCE for v in self.rate_changes.values())
+        """Whether halving the loading rate moved each verified peak within tolerance."""
+        return all(_quasi_static(v) for v in self.rate_changes.values())
 
     def passed(self) -> bool:
         """Whether every target is within the targets' tolerance, in quasi-static tests."""
@@ -333,7 +339,7 @@ class Calibration:
                 f"{r['relative_error']:>+11.4f}"
             )
         for name, change in self.rate_changes.items():
-            verdict = "ok" if abs(change) <= QUASI_STATIC_TOLERANCE else "NOT quasi-static"
+            verdict = "ok" if _quasi_static(change) else "NOT quasi-static"
             lines.append(f"{name} at half the loading rate: {change:+.4f} ({verdict})")
         return "\n".join(lines)
 
@@ -583,7 +589,7 @@ def _calibrate(spec_: CalibrationSpec, runner: _Runner, say, t_start) -> Calibra
     rate_changes = {"ucs": float(ucs.peak_change_half_rate),
                     "tensile_strength (disc 0)": float(braz[0].peak_change_half_rate)}  # fmt: skip
     for name, change in rate_changes.items():
-        if abs(change) > QUASI_STATIC_TOLERANCE:
+        if not _quasi_static(change):
             notes.append(
                 f"{name} changed by {change:+.1%} at half the loading rate (quasi-static within "
                 f"{QUASI_STATIC_TOLERANCE:.0%}): lower [specimens] strain_rate or "
