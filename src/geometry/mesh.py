@@ -66,11 +66,14 @@ COLLINEAR_RATIO = 1e-12
 #: one thread: a parallel region costs more than the whole pass).
 PARALLEL_MIN_NODES = 20_000
 
-#: The deterministic parallel form of this pass gathers per node (or side) what the serial one
-#: scatters per triangle: more work per item. On the 2-core development machine the 2-thread
-#: pass was 1.1-2.4x slower than the serial one at 7.4e4, 3.0e5 and 1.0e6 nodes (side
-#: conductances, pressure forces, areas); it runs from this many numba threads (more than 2
-#: untested).
+#: The exchange's per-mesh passes (side conductances, pressure forces, areas) run their
+#: deterministic parallel forms only from this many numba threads (more than 2 untested). On
+#: the 2-core development machine the 2-thread forms were 1.1-2.4x slower than the serial ones
+#: at 7.4e4, 3.0e5 and 1.0e6 nodes. The pressure forces' parallel form gathers per node what
+#: the serial one scatters per triangle (at 1e5 nodes: 2.73 ms on 2 threads, 1.36 ms serial);
+#: the areas do the same work in both forms and still gain nothing (1.44 ms on 2 threads, 1.35
+#: ms serial, 1.80 ms for the parallel form on 1 thread): these passes stream about 15 MB and
+#: look bound by memory traffic there, not by arithmetic.
 PARALLEL_MIN_THREADS = 4
 
 
